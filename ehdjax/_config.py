@@ -1,0 +1,47 @@
+"""float64 guard and thread settings.
+
+ehdjax never flips ``jax_enable_x64`` at import (that would silently change every other
+JAX user's dtypes in the process); its command-line entry points and the test suite turn
+it on, and the API refuses to run in float32.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import jax.numpy as jnp
+
+
+class Float32Error(RuntimeError):
+    """ehdjax was called with JAX in float32 mode."""
+
+
+def require_x64() -> None:
+    """Raise a clear error unless JAX runs in float64."""
+    if jnp.zeros(()).dtype != jnp.float64:
+        raise Float32Error(
+            "ehdjax needs float64: the gap spans nanometres to millimetres and the system "
+            "is stiff. Turn it on before using JAX: "
+            "jax.config.update('jax_enable_x64', True), or set JAX_ENABLE_X64=1."
+        )
+
+
+def configure_for_cli() -> None:
+    """Settings for the command-line programs: float64, one BLAS thread, compile cache.
+
+    Threaded OpenBLAS made a 200x200 LU about 100x slower on a 2-core box, so dense
+    linear algebra runs single-threaded unless the user set the variable themselves.
+    """
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    jax.config.update("jax_enable_x64", True)
+    cache = os.environ.get(
+        "EHDJAX_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "ehdjax", "jax")
+    )
+    if cache.lower() not in ("", "0", "off", "none"):
+        try:
+            os.makedirs(cache, exist_ok=True)
+            jax.config.update("jax_compilation_cache_dir", cache)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        except OSError:
+            pass  # an unwritable home only costs compile time

@@ -1,0 +1,717 @@
+"""Reading measured experiments: one TOML file plus one profiles CSV per run.
+
+The format is described in ``shared/data-format.md``. Everything the files hold is
+converted to SI here, at the edge, so the rest of the project only sees metres,
+seconds, pascals and newtons. Every mistake in the input is reported as an
+:class:`ExperimentError` whose message names the file, the line (CSV) or the key
+(TOML) and the offending value; suspicious but legal input (unknown keys, values that
+look like the wrong unit) gives an :class:`ExperimentWarning` instead.
+
+This module is pure numpy and the standard library on purpose: reading a file must
+not pull in jax.
+"""
+
+from __future__ import annotations
+
+import csv
+import difflib
+import math
+import os
+import sys
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the same parser under its old name
+    import tomli as tomllib  # type: ignore[no-redef]
+
+__all__ = [
+    "ExperimentError",
+    "ExperimentWarning",
+    "Run",
+    "Experiment",
+    "load_experiment",
+    "estimate_initial_gap",
+    "write_profiles_csv",
+    "PROFILE_COLUMNS",
+]
+
+#: Header of a profiles CSV: time (s), radial position (um), film thickness (nm).
+PROFILE_COLUMNS = ("t_s", "r_um", "h_nm")
+
+# Points whose time stamps differ by less than this belong to the same frame.
+_SAME_FRAME_S = 1e-9
+
+# Keys each table may hold. Used to flag typos, and to say where a misplaced key
+# belongs.
+_TOP_KEYS = ("fluid", "sphere", "spring", "film", "run")
+_TABLE_KEYS: dict[str, tuple[str, ...]] = {
+    "fluid": ("viscosity_Pa_s",),
+    "sphere": ("radius_m",),
+    "spring": ("stiffness_N_per_m",),
+    "film": ("poisson_ratio", "thickness_um"),
+    "run": ("velocity_nm_per_s", "profiles", "initial_gap_nm", "motor_stop_s", "duration_s"),
+}
+_HOME_TABLE = {key: table for table, keys in _TABLE_KEYS.items() for key in keys}
+_REQUIRED_KEYS = {"fluid": "viscosity_Pa_s", "sphere": "radius_m",
+                  "spring": "stiffness_N_per_m", "film": "poisson_ratio"}
+
+
+class ExperimentError(ValueError):
+    """Bad experiment input; the message names the file, the line or key, and the problem."""
+
+
+class ExperimentWarning(UserWarning):
+    """Legal but suspicious experiment input (unknown key, a value in the wrong unit?)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Run:
+    """One measured (or to-be-simulated) approach, in SI units.
+
+    ``t_s`` (s), ``r_m`` (m) and ``h_m`` (m) are the measured points in file order, one
+    entry per CSV row, read-only; they are empty (shape ``(0,)``) for a run without a
+    profiles file. ``initial_gap_m`` is the undeformed central gap at rest (m), given
+    (``initial_gap_given``) or estimated from the earliest profile.
+    """
+
+    index: int
+    name: str
+    velocity_m_per_s: float
+    t_s: np.ndarray
+    r_m: np.ndarray
+    h_m: np.ndarray
+    initial_gap_m: float
+    initial_gap_given: bool
+    motor_stop_s: float | None
+    duration_s: float | None
+    profiles_path: Path | None
+
+    @property
+    def has_profiles(self) -> bool:
+        """Whether the run has measured points to compare against."""
+        return self.t_s.size > 0
+
+    @property
+    def t_end_s(self) -> float:
+        """End of the run (s): ``duration_s`` if given, else the last measured time."""
+        if self.duration_s is not None:
+            return float(self.duration_s)
+        if self.t_s.size == 0:
+            raise ValueError(f"run {self.name!r} has neither duration_s nor profiles")
+        return float(np.max(self.t_s))
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """The apparatus and its runs, in SI units.
+
+    ``viscosity_Pa_s`` (Pa s), ``radius_m`` (m), ``stiffness_N_per_m`` (N/m),
+    ``poisson_ratio`` (-), ``thickness_m`` (m, ``None`` for a half-space).
+    """
+
+    path: Path
+    viscosity_Pa_s: float
+    radius_m: float
+    stiffness_N_per_m: float
+    poisson_ratio: float
+    thickness_m: float | None
+    runs: tuple[Run, ...]
+
+
+def _warn(message: str) -> None:
+    """Warn, attributing the warning to the user's call rather than to this module."""
+    frame, level = sys._getframe(0), 1
+    while frame is not None and frame.f_globals.get("__name__") == __name__:
+        frame, level = frame.f_back, level + 1
+    warnings.warn(message, ExperimentWarning, stacklevel=level)
+
+
+# --------------------------------------------------------------------------- TOML
+
+
+def load_experiment(path: str | os.PathLike[str]) -> Experiment:
+    """Read an experiment TOML file and the profiles CSVs it names.
+
+    Values are converted to SI. Raises :class:`ExperimentError` for any bad input.
+    """
+    path = Path(path)
+    doc = _read_toml(path)
+    where = str(path)
+    _warn_unknown(doc, _TOP_KEYS, where, "top level")
+
+    viscosity = _required(doc, "fluid", "viscosity_Pa_s", where)
+    radius = _required(doc, "sphere", "radius_m", where)
+    stiffness = _required(doc, "spring", "stiffness_N_per_m", where)
+    film = _table(doc, "film", where, required=True)
+    poisson = _number(film, "poisson_ratio", f"{where}: [film] ", required=True)
+    if not 0.0 <= poisson <= 0.5:
+        raise ExperimentError(
+            f"{where}: [film] poisson_ratio must lie in [0, 0.5], "
+            f"got {_show(film['poisson_ratio'])}"
+        )
+    thickness_um = _number(film, "thickness_um", f"{where}: [film] ", positive=True)
+    _warn_outside(radius, 1e-5, 1.0, f"{where}: [sphere] radius_m",
+                  "is it in millimetres or micrometres instead of metres?")
+
+    runs = tuple(
+        _parse_run(table, i, path, radius) for i, table in enumerate(_run_tables(doc, where), 1)
+    )
+    _warn_duplicate_names(runs, where)
+    return Experiment(
+        path=path,
+        viscosity_Pa_s=viscosity,
+        radius_m=radius,
+        stiffness_N_per_m=stiffness,
+        poisson_ratio=poisson,
+        thickness_m=None if thickness_um is None else thickness_um / 1e6,
+        runs=runs,
+    )
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    """Parse the TOML file, turning every read or syntax failure into ExperimentError."""
+    data = _read_bytes(path)
+    text = _decode(data, str(path))
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        # tomllib's message already carries "(at line L, column C)".
+        raise ExperimentError(f"{path}: TOML syntax error: {exc}") from None
+
+
+def _read_bytes(path: Path) -> bytes:
+    """The file's bytes; a missing or unreadable file is a user mistake, not a crash."""
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise ExperimentError(f"{path}: file not found") from None
+    except IsADirectoryError:
+        raise ExperimentError(f"{path}: is a directory, not a file") from None
+    except OSError as exc:
+        raise ExperimentError(f"{path}: cannot read file: {exc.strerror or exc}") from None
+
+
+def _decode(data: bytes, where: str) -> str:
+    """Decode UTF-8 text (a leading BOM, as spreadsheets write, is allowed)."""
+    if b"\x00" in data:
+        line = data[: data.index(b"\x00")].count(b"\n") + 1
+        raise ExperimentError(
+            f"{where}: line {line}: contains NUL bytes; this is a binary file, not text"
+        )
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise ExperimentError(
+            f"{where}: line {line}: not valid UTF-8 text (byte {data[exc.start]:#04x}); "
+            "save the file as UTF-8"
+        ) from None
+
+
+def _table(doc: Mapping[str, Any], name: str, where: str, *, required: bool) -> dict[str, Any]:
+    """The ``[name]`` table (empty if absent and optional), with unknown keys flagged."""
+    if name not in doc:
+        if required:
+            raise ExperimentError(
+                f"{where}: missing table [{name}] (it must set {_REQUIRED_KEYS[name]})"
+            )
+        return {}
+    table = doc[name]
+    if not isinstance(table, dict):
+        raise ExperimentError(
+            f"{where}: {name} must be a table written [{name}], got {_show(table)}"
+        )
+    _warn_unknown(table, _TABLE_KEYS[name], where, f"[{name}]")
+    return table
+
+
+def _required(doc: Mapping[str, Any], table: str, key: str, where: str) -> float:
+    """A required positive number ``key`` of table ``[table]``."""
+    values = _table(doc, table, where, required=True)
+    value = _number(values, key, f"{where}: [{table}] ", required=True, positive=True)
+    assert value is not None
+    return value
+
+
+def _number(
+    table: Mapping[str, Any],
+    key: str,
+    where: str,
+    *,
+    required: bool = False,
+    positive: bool = False,
+) -> float | None:
+    """``table[key]`` as a finite float, or None when optional and absent.
+
+    ``where`` names the file and table and ends in the separator before the key, so
+    messages read as key paths: ``"exp.toml: [fluid] "``, ``"exp.toml: [[run]] #2: "``.
+    """
+    if key not in table:
+        if required:
+            raise ExperimentError(f"{where}{key} is missing")
+        return None
+    value = table[key]
+    # bool is an int subclass in Python, but `true` is never a meaningful number here.
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        hint = " (remove the quotes)" if isinstance(value, str) and _parses_as_float(value) else ""
+        kind = "a positive number" if positive else "a number"
+        raise ExperimentError(f"{where}{key} must be {kind}, got {_show(value)}{hint}")
+    try:
+        number = float(value)
+    except OverflowError:  # TOML integers are unbounded in tomllib
+        number = math.inf
+    if not math.isfinite(number):
+        raise ExperimentError(f"{where}{key} must be finite, got {_show(value)}")
+    if positive and number <= 0.0:
+        raise ExperimentError(f"{where}{key} must be a positive number, got {_show(value)}")
+    return number
+
+
+def _parses_as_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _show(value: Any) -> str:
+    """A value as the user would recognise it in their TOML file."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        text = repr(value)
+        return text if len(text) <= 30 else f"{text[:12]}...({len(text)} digits)"
+    if isinstance(value, str):
+        return f"the string {value!r}"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        return "an array"
+    return f"{type(value).__name__} {value!r}"
+
+
+def _warn_unknown(table: Mapping[str, Any], known: Sequence[str], where: str, label: str) -> None:
+    """Warn about keys that are not part of the format: most are typos."""
+    for key in table:
+        if key in known:
+            continue
+        message = f"{where}: {label}: unknown key {key!r} is ignored"
+        # A known key in the wrong table is more helpful to point home than to spell-check.
+        home = _HOME_TABLE.get(key)
+        if home is not None:
+            message += "; it belongs in " + ("a [[run]] table" if home == "run" else f"[{home}]")
+        elif close := difflib.get_close_matches(key, known, n=1):
+            message += f"; did you mean {close[0]!r}?"
+        _warn(message)
+
+
+def _warn_outside(value: float | None, low: float, high: float, where: str, hint: str) -> None:
+    """Warn when a value lies outside the range any real apparatus could have."""
+    if value is not None and not low <= value <= high:
+        _warn(f"{where} = {value:g} is implausible; {hint}")
+
+
+def _run_tables(doc: Mapping[str, Any], where: str) -> list[dict[str, Any]]:
+    """The ``[[run]]`` tables; at least one is required."""
+    runs = doc.get("run")
+    if runs is None or (isinstance(runs, list) and not runs):
+        raise ExperimentError(f"{where}: no [[run]] table; each run needs one")
+    if isinstance(runs, dict):
+        raise ExperimentError(
+            f"{where}: [run] must be written [[run]] (an array of tables, one per run)"
+        )
+    if not isinstance(runs, list) or not all(isinstance(r, dict) for r in runs):
+        raise ExperimentError(f"{where}: run must be [[run]] tables, got {_show(runs)}")
+    return runs
+
+
+def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float) -> Run:
+    """One ``[[run]]`` table, with its profiles read and converted to SI."""
+    where = f"{toml_path}: [[run]] #{index}"
+    _warn_unknown(table, _TABLE_KEYS["run"], str(toml_path), f"[[run]] #{index}")
+    key_path = f"{where}: "
+    velocity = _number(table, "velocity_nm_per_s", key_path, required=True, positive=True)
+    gap_nm = _number(table, "initial_gap_nm", key_path, positive=True)
+    motor_stop = _number(table, "motor_stop_s", key_path, positive=True)
+    duration = _number(table, "duration_s", key_path, positive=True)
+    profiles_path = _profiles_path(table, where, toml_path)
+    _warn_outside(gap_nm, 1.0, 1e6, f"{where}: initial_gap_nm",
+                  "is it in metres or micrometres instead of nanometres?")
+
+    if profiles_path is None:
+        _check_simulable(duration, gap_nm, where)
+        t_s = r_m = h_m = _frozen(np.zeros(0))
+        name = f"run{index}"
+    else:
+        t_s, r_m, h_m = _read_profiles(profiles_path, radius_m)
+        name = profiles_path.stem
+        _check_duration_covers(duration, t_s, where)
+
+    if gap_nm is not None:
+        gap_m, given = gap_nm / 1e9, True
+    else:
+        gap_m, given = _estimated_gap(t_s, r_m, h_m, radius_m, profiles_path), False
+
+    run = Run(
+        index=index,
+        name=name,
+        velocity_m_per_s=velocity / 1e9,
+        t_s=t_s,
+        r_m=r_m,
+        h_m=h_m,
+        initial_gap_m=gap_m,
+        initial_gap_given=given,
+        motor_stop_s=motor_stop,
+        duration_s=duration,
+        profiles_path=profiles_path,
+    )
+    if motor_stop is not None and motor_stop >= run.t_end_s:
+        _warn(
+            f"{where}: motor_stop_s = {motor_stop:g} is not before the end of the run "
+            f"({run.t_end_s:g} s), so the motor never stops within it"
+        )
+    return run
+
+
+def _check_simulable(duration: float | None, gap_nm: float | None, where: str) -> None:
+    """A run without profiles is only simulated: it needs an end time and a start gap."""
+    if duration is None:
+        raise ExperimentError(
+            f"{where}: has neither profiles nor duration_s; give a profiles CSV to fit, "
+            "or duration_s to simulate"
+        )
+    if gap_nm is None:
+        raise ExperimentError(
+            f"{where}: has no profiles, so it needs initial_gap_nm (the starting gap)"
+        )
+
+
+def _profiles_path(table: Mapping[str, Any], where: str, toml_path: Path) -> Path | None:
+    """The run's profiles file, relative to the TOML file's folder; it must exist."""
+    if "profiles" not in table:
+        return None
+    value = table["profiles"]
+    if not isinstance(value, str) or not value.strip():
+        raise ExperimentError(
+            f"{where}: profiles must be a file name (a string), got {_show(value)}"
+        )
+    path = toml_path.parent / value
+    try:
+        found, is_file = path.exists(), path.is_file()
+    except OSError as exc:  # e.g. a folder on the way that may not be listed
+        raise ExperimentError(f"{where}: cannot reach profiles {value!r}: {exc}") from None
+    if not found:
+        raise ExperimentError(
+            f"{where}: profiles file {value!r} not found (looked for {path}; "
+            "the path is relative to the TOML file's folder)"
+        )
+    if not is_file:
+        raise ExperimentError(f"{where}: profiles {value!r} is not a file ({path})")
+    return path
+
+
+def _check_duration_covers(duration: float | None, t_s: np.ndarray, where: str) -> None:
+    """A duration that ends before the last measurement would silently drop points."""
+    if duration is not None and duration < float(np.max(t_s)):
+        raise ExperimentError(
+            f"{where}: duration_s = {duration:g} ends before the last measured time "
+            f"t_s = {float(np.max(t_s)):g} in its profiles; those points would be ignored "
+            "(remove duration_s or trim the CSV)"
+        )
+
+
+def _estimated_gap(
+    t_s: np.ndarray, r_m: np.ndarray, h_m: np.ndarray, radius_m: float, path: Path | None
+) -> float:
+    """The estimated rest gap (m); it must be positive to start a simulation from."""
+    gap = estimate_initial_gap(t_s, r_m, h_m, radius_m)
+    if not gap > 0.0:
+        raise ExperimentError(
+            f"{path}: the initial gap estimated from the earliest profile "
+            f"(t_s = {float(np.min(t_s)):g}) is {gap * 1e9:g} nm, not positive; check the "
+            "r_um units, or give initial_gap_nm in the [[run]] table"
+        )
+    return gap
+
+
+def _warn_duplicate_names(runs: Iterable[Run], where: str) -> None:
+    """Outputs are named after runs, so two runs with one name would clash."""
+    seen: dict[str, int] = {}
+    for run in runs:
+        if run.name in seen:
+            _warn(
+                f"{where}: [[run]] #{seen[run.name]} and #{run.index} have the same name "
+                f"{run.name!r} (the same profiles file twice?)"
+            )
+        else:
+            seen[run.name] = run.index
+
+
+# --------------------------------------------------------------------------- CSV
+
+
+def _read_profiles(path: Path, radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a profiles CSV; returns read-only ``t`` (s), ``r`` (m), ``h`` (m) in file order."""
+    text = _decode(_read_bytes(path), str(path))
+    lines = [(n, line) for n, line in _numbered_lines(text) if line.strip()]
+    if not lines:
+        raise ExperimentError(
+            f"{path}: file is empty; expected a header {','.join(PROFILE_COLUMNS)}"
+        )
+    columns = _header_columns(lines[0], path)
+    rows = _data_rows(lines[1:], columns, path)
+    t, r_um, h_nm = (np.array(col, dtype=np.float64) for col in zip(*rows))
+    lines_of_rows = [n for n, _ in lines[1:]]
+    _check_duplicates(t, r_um, lines_of_rows, path)
+    _warn_units(r_um, h_nm, radius_m, path)
+    return _frozen(t), _frozen(r_um / 1e6), _frozen(h_nm / 1e9)
+
+
+def _numbered_lines(text: str) -> Iterable[tuple[int, str]]:
+    """Lines numbered as an editor shows them (split on newlines only, unlike splitlines)."""
+    for number, line in enumerate(text.split("\n"), 1):
+        yield number, line.rstrip("\r")
+
+
+def _cells(line: str, where: str) -> list[str]:
+    """One CSV line's cells, whitespace-trimmed (quoted cells allowed)."""
+    try:
+        return [cell.strip() for cell in next(csv.reader([line]))]
+    except csv.Error as exc:  # e.g. a cell over the csv module's size limit
+        raise ExperimentError(f"{where}: not a valid CSV line: {exc}") from None
+
+
+def _header_columns(numbered: tuple[int, str], path: Path) -> list[str]:
+    """Header names; every required column present, each name once."""
+    number, line = numbered
+    where = f"{path}: line {number}"
+    names = _cells(line, where)
+    expected = ",".join(PROFILE_COLUMNS)
+    if names and _parses_as_float(names[0]):
+        raise ExperimentError(
+            f"{where}: no header: the first line looks like data; add the header {expected}"
+        )
+    missing = [c for c in PROFILE_COLUMNS if c not in names]
+    if missing:
+        found = ", ".join(repr(n) for n in names)
+        raise ExperimentError(
+            f"{where}: header is missing column(s) {', '.join(missing)} (found {found}); "
+            f"expected {expected} (units are part of the names)"
+        )
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ExperimentError(f"{where}: header repeats column(s) {', '.join(repeated)}")
+    extra = [n for n in names if n not in PROFILE_COLUMNS]
+    if extra:
+        _warn(
+            f"{where}: ignoring extra column(s) {', '.join(repr(n) for n in extra)}; "
+            f"only {expected} are read"
+        )
+    return names
+
+
+def _data_rows(
+    lines: Sequence[tuple[int, str]], columns: Sequence[str], path: Path
+) -> list[tuple[float, float, float]]:
+    """Every data row as ``(t_s, r_um, h_nm)``; any bad row is an error, never skipped."""
+    if not lines:
+        raise ExperimentError(
+            f"{path}: no data rows after the header; a run needs measured points"
+        )
+    positions = [columns.index(c) for c in PROFILE_COLUMNS]
+    rows = []
+    for number, line in lines:
+        where = f"{path}: line {number}"
+        cells = _cells(line, where)
+        if len(cells) != len(columns):
+            raise ExperimentError(
+                f"{where}: expected {len(columns)} cells ({','.join(columns)}), "
+                f"got {len(cells)}: {line.strip()!r}"
+            )
+        texts = [cells[i] for i in positions]
+        t, r, h = (_cell_value(text, name, where) for text, name in zip(texts, PROFILE_COLUMNS))
+        _check_signs((t, r, h), texts, where)
+        rows.append((t, r, h))
+    return rows
+
+
+def _cell_value(cell: str, column: str, where: str) -> float:
+    """One cell as a finite float; ``where`` is ``"file: line N"``."""
+    if not cell:
+        raise ExperimentError(f"{where}: {column} cell is empty")
+    try:
+        value = float(cell)
+    except ValueError:
+        raise ExperimentError(f"{where}: {column} is not a number: {cell!r}") from None
+    if not math.isfinite(value):
+        raise ExperimentError(f"{where}: {column} must be finite, got {cell!r}")
+    return value
+
+
+def _check_signs(values: Sequence[float], texts: Sequence[str], where: str) -> None:
+    """Times and radii start at zero; a film thickness is strictly positive.
+
+    ``values`` and ``texts`` are ``(t_s, r_um, h_nm)`` parsed and as written.
+    """
+    (t, r, h), (t_text, r_text, h_text) = values, texts
+    if t < 0.0:
+        raise ExperimentError(
+            f"{where}: t_s must not be negative (time since the motor started), got {t_text}"
+        )
+    if r < 0.0:
+        raise ExperimentError(
+            f"{where}: r_um must not be negative (a radial distance), got {r_text}"
+        )
+    if h <= 0.0:
+        raise ExperimentError(
+            f"{where}: h_nm must be positive (a film thickness), got {h_text}"
+        )
+
+
+def _check_duplicates(t: np.ndarray, r_um: np.ndarray, lines: Sequence[int], path: Path) -> None:
+    """The same (t, r) twice is a copy-paste slip: which value is the measurement?"""
+    pair = _first_duplicate(t, r_um)
+    if pair is not None:
+        first, second = pair
+        raise ExperimentError(
+            f"{path}: line {lines[second]} repeats the point t_s = {t[second]:g}, "
+            f"r_um = {r_um[second]:g} of line {lines[first]}"
+        )
+
+
+def _first_duplicate(t: np.ndarray, r: np.ndarray) -> tuple[int, int] | None:
+    """Indices ``(earlier, later)`` of the first repeated ``(t, r)`` pair, if any."""
+    seen: dict[tuple[float, float], int] = {}
+    for i, key in enumerate(zip(t.tolist(), r.tolist())):
+        if key in seen:
+            return seen[key], i
+        seen[key] = i
+    return None
+
+
+def _warn_units(r_um: np.ndarray, h_nm: np.ndarray, radius_m: float, path: Path) -> None:
+    """Catch the classic slip of a column written in another unit than its name says."""
+    h_median = float(np.median(h_nm))
+    if h_median < 1.0:
+        _warn_unit(path, f"median h_nm is {h_median:.3g} nm, below 1 nm: these look like "
+                   "metres or micrometres typed as nanometres")
+    elif h_median > 1e6:
+        _warn_unit(path, f"median h_nm is {h_median:.3g} nm, over 1 mm: these look like "
+                   "picometres, or not a film thickness at all")
+    r_median, r_max = float(np.median(r_um)), float(np.max(r_um))
+    if r_median > 1e5:
+        _warn_unit(path, f"median r_um is {r_median:.3g} um, over 10 cm: these look like "
+                   "nanometres typed as micrometres")
+    elif 0.0 < r_max < 1e-2:
+        _warn_unit(path, f"largest r_um is {r_max:.3g} um, under 10 nm: these look like "
+                   "metres or millimetres typed as micrometres")
+    elif r_max / 1e6 >= radius_m:
+        _warn_unit(path, f"largest r_um is {r_max:.6g} um, beyond the sphere radius "
+                   f"{radius_m:g} m: check the units of r_um and radius_m")
+
+
+def _warn_unit(path: Path, text: str) -> None:
+    _warn(f"{path}: {text}")
+
+
+def _frozen(values: np.ndarray) -> np.ndarray:
+    """A read-only float64 copy, so a frozen Run cannot be changed through its arrays."""
+    out = np.array(values, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+# --------------------------------------------------------------------------- public helpers
+
+
+def estimate_initial_gap(t_s: Any, r_m: Any, h_m: Any, radius_m: float) -> float:
+    """Undeformed central gap at rest (m), estimated from the earliest profile.
+
+    Takes the points at the earliest time stamp (within 1e-9 s of ``min(t_s)``), where
+    the film is still undeformed, and returns the least-squares ``h00`` of
+    ``h = h00 + r**2 / (2 R)``, i.e. the mean of ``h - r**2/(2 R)``. Inputs in SI:
+    ``t_s`` (s), ``r_m`` (m), ``h_m`` (m), ``radius_m`` (m).
+    """
+    t, r, h = (np.asarray(a, dtype=np.float64).ravel() for a in (t_s, r_m, h_m))
+    if not t.size == r.size == h.size:
+        raise ExperimentError(
+            f"t_s, r_m and h_m must have the same length, got {t.size}, {r.size}, {h.size}"
+        )
+    if t.size == 0:
+        raise ExperimentError("cannot estimate the initial gap from no points")
+    if not (math.isfinite(radius_m) and radius_m > 0.0):
+        raise ExperimentError(f"radius_m must be a positive number, got {radius_m!r}")
+    first = t <= np.min(t) + _SAME_FRAME_S
+    return float(np.mean(h[first] - r[first] ** 2 / (2.0 * radius_m)))
+
+
+def write_profiles_csv(
+    path: str | os.PathLike[str],
+    t_s: Any,
+    r_m: Any,
+    h_m: Any,
+    *,
+    overwrite: bool = False,
+) -> Path:
+    """Write profiles in the measured-data format: header ``t_s,r_um,h_nm``.
+
+    Inputs are SI (``t_s`` in s, ``r_m`` and ``h_m`` in m); they are written in seconds,
+    micrometres and nanometres at full (shortest round-trip) precision. Refuses to
+    replace an existing file unless ``overwrite=True``, and refuses points that
+    :func:`load_experiment` would reject. Returns the path written.
+    """
+    path = Path(path)
+    t, r_um, h_nm = _writable_columns(t_s, r_m, h_m, path)
+    lines = [",".join(PROFILE_COLUMNS)]
+    # repr is the shortest text that parses back to the same double.
+    lines += [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t.tolist(), r_um.tolist(), h_nm.tolist())]
+    try:
+        # "x" refuses an existing file atomically, without a check-then-write race.
+        with open(path, "w" if overwrite else "x", encoding="utf-8", newline="") as f:
+            f.write("\n".join(lines) + "\n")
+    except FileExistsError:
+        raise ExperimentError(f"{path}: file exists; pass overwrite=True to replace it") from None
+    except OSError as exc:
+        raise ExperimentError(f"{path}: cannot write file: {exc.strerror or exc}") from None
+    return path
+
+
+def _writable_columns(
+    t_s: Any, r_m: Any, h_m: Any, path: Path
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Columns in file units (s, um, nm), checked so the file will load again."""
+    t, r, h = (np.asarray(a, dtype=np.float64) for a in (t_s, r_m, h_m))
+    if not (t.ndim == r.ndim == h.ndim == 1 and t.shape == r.shape == h.shape):
+        raise ExperimentError(
+            f"{path}: t_s, r_m, h_m must be 1-D arrays of one length, got shapes "
+            f"{t.shape}, {r.shape}, {h.shape}"
+        )
+    if t.size == 0:
+        raise ExperimentError(f"{path}: no points to write")
+    problems = {
+        "values that are not finite": ~(np.isfinite(t) & np.isfinite(r) & np.isfinite(h)),
+        "negative t_s": t < 0.0,
+        "negative r": r < 0.0,
+        "non-positive h": h <= 0.0,
+    }
+    for what, bad in problems.items():
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise ExperimentError(
+                f"{path}: refusing to write {what} (point {i}: t = {t[i]!r} s, r = {r[i]!r} m, "
+                f"h = {h[i]!r} m); the loader would reject the file"
+            )
+    r_um, h_nm = r * 1e6, h * 1e9
+    pair = _first_duplicate(t, r_um)
+    if pair is not None:
+        raise ExperimentError(
+            f"{path}: refusing to write points {pair[0]} and {pair[1]}: same t_s and r"
+        )
+    return t, r_um, h_nm

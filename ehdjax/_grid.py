@@ -1,0 +1,142 @@
+"""The radial grid: nondimensional nodes, fine at the centre and stretched outward.
+
+Lengths on the grid are in units of the hydrodynamic radius ``L = sqrt(2 R h00)``, so the
+grid (and every matrix built on it) does not depend on any physical parameter: a new E, V
+or h00 reuses it. The grid is frozen, hashable metadata; the arrays it holds are numpy
+constants baked into compiled code, never traced.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import numpy as np
+
+FAR_FIELDS = ("matched", "zero_pressure")
+
+
+@dataclasses.dataclass(frozen=True)
+class RadialGrid:
+    """Uniform spacing ``r_core / n_core`` on [0, r_core], then geometric growth to r_max.
+
+    Attributes:
+        n: number of nodes N (including r = 0 and r = r_max).
+        r_max: outer radius of the lubrication domain, in units of ``sqrt(2 R h00)``.
+        r_core: radius of the uniformly resolved core (the dimple and its rim live there).
+        n_core: number of uniform cells in the core; the remaining ``n - 1 - n_core``
+            cells grow by a constant ratio (close to 1, so the scheme stays second order).
+        far_field: ``"matched"`` (default) closes the domain with the outer rigid
+            Reynolds solution (a Robin condition on p, the outer force and the outer
+            pressure's film deflection, see ``../shared/physics.md``); ``"zero_pressure"``
+            sets p(r_max) = 0 as the paper does.
+    """
+
+    n: int
+    r_max: float
+    r_core: float
+    n_core: int
+    far_field: str = "matched"
+
+    def __post_init__(self):
+        if int(self.n) != self.n or self.n < 8:
+            raise ValueError(f"grid: n must be an integer >= 8, got {self.n!r}")
+        if not (np.isfinite(self.r_max) and self.r_max > 0):
+            raise ValueError(f"grid: r_max must be a positive number, got {self.r_max!r}")
+        if not (0 < self.r_core <= self.r_max):
+            raise ValueError(f"grid: r_core must lie in (0, r_max], got {self.r_core!r}")
+        if not (1 <= self.n_core <= self.n - 1):
+            raise ValueError(f"grid: n_core must lie in [1, n - 1], got {self.n_core!r}")
+        if self.n_core == self.n - 1 and self.r_core != self.r_max:
+            raise ValueError("grid: with n_core = n - 1 the core must reach r_max")
+        if self.far_field not in FAR_FIELDS:
+            raise ValueError(
+                f"grid: far_field must be one of {FAR_FIELDS}, got {self.far_field!r}"
+            )
+
+    @functools.cached_property
+    def r(self) -> np.ndarray:
+        """Node radii, shape (N,), nondimensional."""
+        d = self.r_core / self.n_core
+        core = d * np.arange(self.n_core + 1)
+        n_out = self.n - 1 - self.n_core
+        if n_out == 0:
+            return core
+        q = _growth_ratio(d, n_out, self.r_max - self.r_core)
+        outer = self.r_core + d * np.cumsum(q ** np.arange(1, n_out + 1))
+        outer[-1] = self.r_max
+        return np.concatenate([core, outer])
+
+    @functools.cached_property
+    def faces(self) -> np.ndarray:
+        """Control-volume faces, shape (N + 1,): 0, midpoints, r_max."""
+        r = self.r
+        return np.concatenate([[0.0], 0.5 * (r[1:] + r[:-1]), [r[-1]]])
+
+    @functools.cached_property
+    def cell_area(self) -> np.ndarray:
+        """Area of each node's control volume, ``pi (f_{i+1}^2 - f_i^2)``, shape (N,)."""
+        f = self.faces
+        return np.pi * (f[1:] ** 2 - f[:-1] ** 2)
+
+    @functools.cached_property
+    def force_weights(self) -> np.ndarray:
+        """Weights ``a_j = Int 2 pi r phi_j(r) dr`` of the hat functions, shape (N,).
+
+        ``F = a . p`` is exact for the piecewise-linear pressure that the influence
+        matrix also assumes, so force and deflection see the same pressure field.
+        """
+        r = self.r
+        a = np.zeros(self.n)
+        dr = np.diff(r)
+        # Int over [r_j, r_j+1] of 2 pi r * (linear shape functions): closed form.
+        a[:-1] += 2 * np.pi * dr * (2 * r[:-1] + r[1:]) / 6
+        a[1:] += 2 * np.pi * dr * (r[:-1] + 2 * r[1:]) / 6
+        return a
+
+    @property
+    def n_free(self) -> int:
+        """Number of nodes whose pressure is unknown (the last is pinned for zero_pressure)."""
+        return self.n if self.far_field == "matched" else self.n - 1
+
+    @property
+    def dr_center(self) -> float:
+        return float(self.r[1])
+
+
+def make_grid(
+    n: int = 201,
+    r_max: float = 10.0,
+    r_core: float = 1.5,
+    core_fraction: float = 0.6,
+    far_field: str = "matched",
+) -> RadialGrid:
+    """A grid of N nodes to ``r_max``, ``core_fraction`` of the cells uniform in r < r_core.
+
+    Lengths in units of ``sqrt(2 R h00)``. The defaults resolve the paper scene to within
+    0.1 nm of a converged run (tests/test_convergence.py).
+    """
+    n_core = max(1, min(int(n) - 1, int(round(core_fraction * (int(n) - 1)))))
+    if r_core >= r_max:
+        r_core, n_core = r_max, int(n) - 1
+    return RadialGrid(n=int(n), r_max=float(r_max), r_core=float(r_core), n_core=n_core,
+                      far_field=far_field)
+
+
+def _growth_ratio(d: float, n_out: int, length: float) -> float:
+    """Solve ``d (q + q^2 + ... + q^n_out) = length`` for q (bisection)."""
+    if d * n_out >= length:
+        raise ValueError(
+            "grid: the outer region is too short for its cells; lower n or core_fraction, "
+            "or raise r_max"
+        )
+    lo, hi = 1.0, 2.0
+    while d * np.sum(hi ** np.arange(1, n_out + 1)) < length:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if d * np.sum(mid ** np.arange(1, n_out + 1)) < length:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)

@@ -1,0 +1,259 @@
+"""The integrator: the scene's stiff ODE solved with diffrax, saved at the user's times.
+
+``simulate(scene, ts)`` nondimensionalises the scene, builds the solid's dynamics on the
+grid, integrates with an implicit ESDIRK method (Kvaerno) under adaptive PID step
+control, stops at a minimum-gap floor, and returns a ``Solution`` in SI units with the
+solver's statistics and an explicit status.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from ._config import require_x64
+from ._grid import RadialGrid, make_grid
+from ._scales import Scales
+from ._scene import Scene, SceneError
+from ._solids import MotorTravel, Spring
+
+STATUS_MESSAGES = {
+    0: "finished",
+    1: "stopped: the minimum gap fell below the floor (min_gap)",
+    2: "stopped: the step limit (max_steps) was reached",
+    3: "stopped: the implicit solver failed (step size fell too small or Newton diverged)",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """Static solver settings (changing one recompiles; parameters never do).
+
+    Attributes:
+        rtol, atol: step-controller tolerances on the nondimensional state.
+        method: "kvaerno3", "kvaerno4" or "kvaerno5" (ESDIRK, L-stable).
+        newton_factor: the Newton (root-finder) tolerance is this times the step
+            controller's: a looser root finder rejects fewer steps at no loss of accuracy.
+        pcoeff, icoeff: PID step-size controller coefficients.
+        max_steps: step limit; reaching it is reported, never silently truncated.
+        min_gap_m: the run stops when the minimum gap falls below this (m). Continuum
+            lubrication stops holding at about a nanometre.
+        adjoint: "recursive" (reverse-mode checkpointing; also fine for no gradient) or
+            "forward" (forward-mode: best for a few parameters, as in fitting).
+    """
+
+    rtol: float = 1e-5
+    atol: float = 1e-5
+    method: str = "kvaerno3"
+    newton_factor: float = 1.0
+    pcoeff: float = 0.3
+    icoeff: float = 0.3
+    max_steps: int = 20_000
+    min_gap_m: float = 1e-9
+    adjoint: str = "recursive"
+
+    def __post_init__(self):
+        if self.method not in _METHODS:
+            raise ValueError(f"SolverOptions.method must be one of {sorted(_METHODS)}, "
+                             f"got {self.method!r}")
+        if self.adjoint not in ("recursive", "forward"):
+            raise ValueError(f"SolverOptions.adjoint must be 'recursive' or 'forward', "
+                             f"got {self.adjoint!r}")
+        for name in ("rtol", "atol", "newton_factor", "min_gap_m"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"SolverOptions.{name} must be positive, got {value!r}")
+
+
+_METHODS = {
+    "kvaerno3": diffrax.Kvaerno3,
+    "kvaerno4": diffrax.Kvaerno4,
+    "kvaerno5": diffrax.Kvaerno5,
+}
+
+
+class Solution(eqx.Module):
+    """A simulated run in SI units.
+
+    Attributes:
+        ts: save times, shape (T,), s.
+        r: node radii, shape (N,), m.
+        h, p, w: gap, pressure and film deflection, shape (T, N), in m, Pa, m.
+        x0: undeformed central gap (sphere apex to undeformed film), shape (T,), m.
+        force: hydrodynamic force = spring force, shape (T,), N.
+        valid: shape (T,), False for save times after the run stopped early (those
+            entries hold NaN; ``status`` says why).
+        status: 0 finished, 1 minimum-gap floor, 2 step limit, 3 solver failure.
+        t_final: the time the integration reached, s.
+        num_steps, num_accepted, num_rejected: solver statistics.
+    """
+
+    ts: jax.Array
+    r: jax.Array
+    h: jax.Array
+    p: jax.Array
+    w: jax.Array
+    x0: jax.Array
+    force: jax.Array
+    valid: jax.Array
+    status: jax.Array
+    t_final: jax.Array
+    num_steps: jax.Array
+    num_accepted: jax.Array
+    num_rejected: jax.Array
+
+    @property
+    def finished(self) -> bool:
+        return int(self.status) == 0
+
+    @property
+    def message(self) -> str:
+        return status_message(self.status, self.t_final)
+
+    @property
+    def h_center(self):
+        return self.h[..., 0]
+
+
+def status_message(status, t_final) -> str:
+    """Human-readable status; arrays of lanes give one line per lane."""
+    status = np.asarray(status)
+    t_final = np.asarray(t_final)
+    if status.ndim == 0:
+        text = STATUS_MESSAGES[int(status)]
+        return text if int(status) == 0 else f"{text} at t = {float(t_final):.6g} s"
+    return "\n".join(status_message(s, t) for s, t in zip(status, t_final))
+
+
+def default_grid(scene: Scene | None = None) -> RadialGrid:
+    """The default grid: 241 nodes to r_max = 10 sqrt(2 R h00), matched far field.
+
+    On the paper scene its h(0, t) is within 0.1 nm of a converged run (0.07 nm measured
+    against N = 801; the error falls as 1/N^2).
+    """
+    del scene
+    return make_grid(n=241)
+
+
+def simulate(scene: Scene, ts, grid: RadialGrid | None = None,
+             options: SolverOptions = SolverOptions()) -> Solution:
+    """Integrate ``scene`` from rest at t = 0 and save at ``ts`` (s, increasing, >= 0).
+
+    Compiled once per (solid type, grid, options); every parameter value is traced.
+    """
+    require_x64()
+    ts = _check_times(ts)
+    if grid is None:
+        grid = default_grid(scene)
+    return _simulate(scene, ts, grid, options)
+
+
+def _check_times(ts):
+    if isinstance(ts, jax.core.Tracer):
+        return ts
+    arr = np.asarray(ts, dtype=np.float64)
+    if arr.ndim != 1 or arr.size == 0:
+        raise SceneError(f"save times must be a non-empty 1-D array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or arr[0] < 0:
+        raise SceneError("save times must be finite and >= 0")
+    if np.any(np.diff(arr) <= 0):
+        i = int(np.argmax(np.diff(arr) <= 0))
+        raise SceneError(
+            f"save times must be strictly increasing: ts[{i}] = {arr[i]!r} is followed by "
+            f"ts[{i + 1}] = {arr[i + 1]!r}"
+        )
+    return jnp.asarray(arr)
+
+
+def build_dynamics(scene: Scene, grid: RadialGrid):
+    """The nondimensional dynamics of ``scene`` on ``grid``, and the scales used."""
+    scales = Scales.of(scene)
+    drive = scene.drive
+    t_stop = None if drive.motor_stop is None else drive.motor_stop / scales.time
+    spring = Spring(
+        sigma=scales.force / (drive.stiffness * scales.gap), motor=MotorTravel(t_stop)
+    )
+    return scene.solid.dynamics(scales, grid, spring), scales
+
+
+@functools.partial(jax.jit, static_argnames=("grid", "options"))
+def _simulate(scene: Scene, ts, grid: RadialGrid, options: SolverOptions) -> Solution:
+    dyn, scales = build_dynamics(scene, grid)
+    ts_hat = ts / scales.time
+    floor = options.min_gap_m / scales.gap
+
+    def vector_field(t, y, args):
+        return dyn.rate(t, y)
+
+    def above_floor(t, y, args, **kwargs):
+        # A float condition, so the stop time is located by a root find, not a step end.
+        return dyn.min_gap(t, y) - floor
+
+    solver = _METHODS[options.method](
+        root_finder=diffrax.VeryChord(
+            rtol=options.rtol * options.newton_factor,
+            atol=options.atol * options.newton_factor,
+        )
+    )
+    jump_ts = None if dyn.spring.motor.t_stop is None else jnp.reshape(dyn.spring.motor.t_stop, (1,))
+    controller = diffrax.PIDController(
+        rtol=options.rtol, atol=options.atol, pcoeff=options.pcoeff,
+        icoeff=options.icoeff, jump_ts=jump_ts,
+    )
+    adjoint = (diffrax.ForwardMode() if options.adjoint == "forward"
+               else diffrax.RecursiveCheckpointAdjoint())
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(vector_field),
+        solver,
+        t0=0.0,
+        t1=ts_hat[-1],
+        dt0=1e-4 * jnp.minimum(1.0, ts_hat[-1]),
+        y0=dyn.initial_state(),
+        saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts_hat), diffrax.SubSaveAt(t1=True)]),
+        stepsize_controller=controller,
+        event=diffrax.Event(above_floor, optx.Newton(rtol=1e-8, atol=1e-10)),
+        max_steps=options.max_steps,
+        adjoint=adjoint,
+        throw=False,
+    )
+    status = jnp.select(
+        [sol.result == diffrax.RESULTS.successful,
+         sol.result == diffrax.RESULTS.event_occurred,
+         sol.result == diffrax.RESULTS.max_steps_reached],
+        [0, 1, 2], default=3,
+    )
+    # diffrax fills save times past an early stop with inf; mark them instead.
+    ys = sol.ys[0]
+    valid = jnp.all(jnp.isfinite(ys), axis=1)
+    safe_ys = jnp.where(valid[:, None], ys, dyn.initial_state()[None, :])
+    fields = jax.vmap(dyn.fields)(ts_hat, safe_ys)
+
+    def si(x, scale):
+        x = x * scale
+        shape = (-1,) + (1,) * (x.ndim - 1)
+        return jnp.where(jnp.reshape(valid, shape), x, jnp.nan)
+
+    stats = sol.stats
+    return Solution(
+        ts=ts,
+        r=jnp.asarray(grid.r) * scales.radius,
+        h=si(fields.h, scales.gap),
+        p=si(fields.p, scales.pressure),
+        w=si(fields.w, scales.gap),
+        x0=si(fields.x0, scales.gap),
+        force=si(fields.force, scales.force),
+        valid=valid,
+        status=status,
+        t_final=sol.ts[1][0] * scales.time,
+        num_steps=stats["num_steps"],
+        num_accepted=stats["num_accepted_steps"],
+        num_rejected=stats["num_rejected_steps"],
+    )
+
