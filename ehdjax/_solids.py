@@ -280,15 +280,20 @@ class ViscoelasticDynamics(AbstractDynamics):
             rows = lub.gap_rate(grid, h, _full(grid, p)) - c_free @ p / self.tau - dx0
             return jnp.concatenate([rows, jnp.reshape(jnp.dot(a, p), (1,))])
 
+        top = jnp.concatenate(
+            [lub.operator_matrix(grid, h) - c_free / self.tau, -jnp.ones((m, 1))], axis=1)
+        bottom = jnp.concatenate([a, jnp.zeros((1,))])[None, :]
+        lu = jax.scipy.linalg.lu_factor(
+            jax.lax.stop_gradient(jnp.concatenate([top, bottom], axis=0)))
+
         def solve(_, rhs):
-            top = jnp.concatenate(
-                [lub.operator_matrix(grid, h) - c_free / self.tau, -jnp.ones((m, 1))], axis=1)
-            bottom = jnp.concatenate([a, jnp.zeros((1,))])[None, :]
-            g = jax.lax.stop_gradient(jnp.concatenate([top, bottom], axis=0))
-            return jax.scipy.linalg.lu_solve(jax.scipy.linalg.lu_factor(g), rhs)
+            return jax.scipy.linalg.lu_solve(lu, rhs)
+
+        def transpose_solve(_, rhs):
+            return jax.scipy.linalg.lu_solve(lu, rhs, trans=1)
 
         rhs = jnp.concatenate([-w[:m] / self.tau, jnp.reshape(self.spring.force(t, x0), (1,))])
-        sol = jax.lax.custom_linear_solve(matvec, rhs, solve)
+        sol = jax.lax.custom_linear_solve(matvec, rhs, solve, transpose_solve)
         return h, sol[:m], sol[m]
 
     def rate(self, t, y):

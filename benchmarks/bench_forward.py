@@ -1,0 +1,299 @@
+"""Forward-solve benchmark: ehdjax (JAX/diffrax) against scipy's solve_ivp, same ODE.
+
+Scene: ``ehdjax.paper_scene()`` (thick film, elastic half-space E = 1.08 MPa, nu = 0.5,
+V = 137 nm/s, h00 = 2.5 um), 0..60 s saved every 0.5 s, grid ``ehdjax.make_grid(n=201)``
+(matched far field). Both solvers integrate the same discretised ODE (see
+``baseline_scipy.py``), so the error measured here is the time-integration error only:
+
+    err = max over the save times of |h(0, t) - h_ref(0, t)|   (nm)
+
+with h_ref from ehdjax at rtol = atol = 1e-8 (Kvaerno5), itself checked against scipy at
+tight tolerance. Times are wall-clock seconds of one full solve (median of repeats, after
+a first call that for ehdjax includes the JIT compile and is reported apart).
+
+Run from the repository root::
+
+    python benchmarks/bench_forward.py            # full (a few minutes on 2 cores)
+    python benchmarks/bench_forward.py --quick    # short check (about a minute)
+
+Writes ``benchmarks/results/forward.json`` and ``forward.png`` (``forward_quick.*`` with
+``--quick``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(_HERE))
+sys.path.insert(0, _HERE)
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+import baseline_scipy  # noqa: E402
+import ehdjax  # noqa: E402
+
+TARGET_NM = 0.1
+N_NODES = 201
+T_END_S = 60.0
+DT_SAVE_S = 0.5
+
+
+def machine_info() -> dict:
+    """Where and when the benchmark ran."""
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            names = [ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")]
+        if names:
+            cpu = f"{cpu} ({names[0]})" if cpu else names[0]
+    except OSError:
+        pass
+    import diffrax
+    import scipy
+
+    return dict(
+        date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        processor=cpu, machine=platform.machine(), platform=platform.platform(),
+        cpu_count=os.cpu_count(), python=platform.python_version(),
+        jax=jax.__version__, jax_backend=jax.default_backend(), diffrax=diffrax.__version__,
+        numpy=np.__version__, scipy=scipy.__version__,
+        openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
+    )
+
+
+def timed(fn, repeats):
+    """(first-call seconds, list of repeat seconds, last result)."""
+    t0 = time.perf_counter()
+    out = fn()
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return first, times, out
+
+
+def run_ehdjax(scene, ts, grid, options):
+    sol = ehdjax.simulate(scene, ts, grid, options)
+    return jax.block_until_ready(sol)
+
+
+def ehdjax_row(scene, ts, grid, options, ref, repeats):
+    """Time one ehdjax configuration; error in nm against ``ref`` (m)."""
+    first, times, sol = timed(lambda: run_ehdjax(scene, ts, grid, options), repeats)
+    hc = np.asarray(sol.h_center)
+    err = float(np.max(np.abs(hc - ref)) * 1e9) if sol.finished else float("nan")
+    return dict(
+        solver="ehdjax", method=options.method, rtol=options.rtol, atol=options.atol,
+        default=(options == ehdjax.SolverOptions()),
+        first_call_s=first, median_s=statistics.median(times), min_s=min(times),
+        times_s=times, err_nm=err, steps=int(sol.num_steps),
+        accepted=int(sol.num_accepted), rejected=int(sol.num_rejected),
+        status=sol.message,
+    )
+
+
+def scipy_row(ts, method, rtol, atol, ref, repeats):
+    """Time one solve_ivp configuration; error in nm against ``ref`` (m)."""
+    def run():
+        return baseline_scipy.solve_fields(n=N_NODES, rtol=rtol, atol=atol, method=method,
+                                           ts=ts)
+
+    first, times, (h, _, info) = timed(run, repeats)
+    err = float(np.max(np.abs(h[:, 0] - ref)) * 1e9)
+    return dict(
+        solver="scipy", method=method, rtol=rtol, atol=atol, default=False,
+        first_call_s=first, median_s=statistics.median(times), min_s=min(times),
+        times_s=times, err_nm=err, steps=info["nsteps"], accepted=info["nsteps"],
+        rejected=None, nfev=info["nfev"], njev=info["njev"], nlu=info["nlu"],
+        status=info["message"],
+    )
+
+
+def fastest(rows, solver):
+    ok = [r for r in rows if r["solver"] == solver and r["err_nm"] <= TARGET_NM]
+    return min(ok, key=lambda r: r["median_s"]) if ok else None
+
+
+def label(row):
+    if row is None:
+        return "none reached the target"
+    return f"{row['solver']} {row['method']} rtol={row['rtol']:.0e} atol={row['atol']:.0e}"
+
+
+def print_row(r):
+    extra = (f"rej {r['rejected']:>4}" if r["solver"] == "ehdjax"
+             else f"nlu {r['nlu']:>4} njev {r['njev']:>3}")
+    print(f"{r['solver']:<7}{r['method']:<9}{r['rtol']:>8.0e}{r['atol']:>8.0e}"
+          f"{r['first_call_s']:>9.3f}{r['median_s']:>9.4f}{r['min_s']:>9.4f}"
+          f"{r['err_nm']:>11.2e}{r['steps']:>7}  {extra}{'  (default)' if r['default'] else ''}",
+          flush=True)
+
+
+def plot(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    series = {}
+    for r in rows:
+        if r["solver"] == "ehdjax":
+            key = f"ehdjax {r['method']} (atol = rtol)"
+        else:
+            key = f"scipy {r['method']} (atol = {r['atol'] / r['rtol']:g} rtol)"
+        series.setdefault(key, []).append(r)
+    markers = iter("os^vDP<>X")
+    for key, rs in series.items():
+        rs = sorted(rs, key=lambda r: r["rtol"])
+        x = [r["median_s"] for r in rs]
+        y = [max(r["err_nm"], 1e-7) for r in rs]
+        ax.plot(x, y, marker=next(markers), label=key)
+        for r, xi, yi in zip(rs, x, y):
+            ax.annotate(f"{r['rtol']:.0e}", (xi, yi), fontsize=6, xytext=(3, 3),
+                        textcoords="offset points")
+    for r in rows:
+        if r["default"]:
+            ax.plot(r["median_s"], max(r["err_nm"], 1e-7), "k*", ms=16, mfc="none",
+                    label="ehdjax SolverOptions() default")
+    ax.axhline(TARGET_NM, color="gray", ls="--", label=f"target {TARGET_NM} nm")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("run time per solve (s, median; compile excluded)")
+    ax.set_ylabel("max_t |h(0,t) - h_ref(0,t)| (nm)")
+    ax.set_title(f"Paper scene, N = {N_NODES}, 0-{T_END_S:g} s: error vs run time")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="few configurations, 2 repeats")
+    ap.add_argument("--repeats", type=int, default=None,
+                    help="timed repeats per configuration (default 7; 2 with --quick)")
+    ap.add_argument("--out", default=os.path.join(_HERE, "results"), help="output folder")
+    args = ap.parse_args(argv)
+    repeats = args.repeats or (2 if args.quick else 7)
+    stem = "forward_quick" if args.quick else "forward"
+
+    info = machine_info()
+    print("machine:", json.dumps(info, indent=1), flush=True)
+
+    scene = ehdjax.paper_scene()
+    ts = np.arange(0.0, T_END_S + 1e-9, DT_SAVE_S)
+    grid = ehdjax.make_grid(n=N_NODES)
+
+    # 1. Reference and cross-validation.
+    ref_opts = ehdjax.SolverOptions(rtol=1e-8, atol=1e-8, method="kvaerno5")
+    t0 = time.perf_counter()
+    ref_sol = run_ehdjax(scene, ts, grid, ref_opts)
+    ref_time = time.perf_counter() - t0
+    if not ref_sol.finished:
+        raise RuntimeError(f"reference run did not finish: {ref_sol.message}")
+    ref = np.asarray(ref_sol.h_center)
+    print(f"\nreference: ehdjax kvaerno5 rtol=atol=1e-8, {int(ref_sol.num_steps)} steps, "
+          f"{ref_time:.1f} s incl. compile; h(0, {T_END_S:g} s) = {ref[-1] * 1e9:.4f} nm")
+    validation = []
+    for method in ("BDF", "Radau"):
+        t0 = time.perf_counter()
+        h, force, vinfo = baseline_scipy.solve_fields(n=N_NODES, rtol=1e-10, atol=1e-10,
+                                                      method=method, ts=ts)
+        f_ref = np.asarray(ref_sol.force)
+        v = dict(method=method, rtol=1e-10, atol=1e-10, time_s=time.perf_counter() - t0,
+                 max_diff_h0_nm=float(np.max(np.abs(h[:, 0] - ref)) * 1e9),
+                 max_diff_h_all_nodes_nm=float(np.max(np.abs(h - np.asarray(ref_sol.h))) * 1e9),
+                 max_rel_diff_force=float(np.max(np.abs(force - f_ref)) / np.max(np.abs(f_ref))),
+                 steps=vinfo["nsteps"])
+        validation.append(v)
+        print(f"validation: scipy {method} rtol=atol=1e-10 vs reference: max |dh(0,t)| = "
+              f"{v['max_diff_h0_nm']:.2e} nm, all nodes {v['max_diff_h_all_nodes_nm']:.2e} nm, "
+              f"force rel. {v['max_rel_diff_force']:.1e}", flush=True)
+
+    # 2. Tolerance sweeps.
+    if args.quick:
+        ehd_cfgs = [("kvaerno3", 1e-5), ("kvaerno5", 1e-6)]
+        sp_cfgs = [("BDF", 1e-5, 1.0), ("BDF", 1e-6, 1.0), ("Radau", 1e-5, 1.0)]
+    else:
+        ehd_cfgs = [(m, tol) for m in ("kvaerno3", "kvaerno5") for tol in (1e-4, 1e-5, 1e-6, 1e-7)]
+        sp_cfgs = [(m, tol, fac) for m in ("BDF", "Radau")
+                   for tol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8) for fac in (1.0, 1e-3)]
+    print(f"\n{repeats} timed repeats per configuration; times in s; err in nm")
+    print(f"{'solver':<7}{'method':<9}{'rtol':>8}{'atol':>8}{'first':>9}{'median':>9}"
+          f"{'min':>9}{'err_nm':>11}{'steps':>7}")
+    rows = []
+    for method, tol in ehd_cfgs:
+        opts = ehdjax.SolverOptions(rtol=tol, atol=tol, method=method)
+        rows.append(ehdjax_row(scene, ts, grid, opts, ref, repeats))
+        print_row(rows[-1])
+    for method, tol, fac in sp_cfgs:
+        rows.append(scipy_row(ts, method, tol, tol * fac, ref, repeats))
+        print_row(rows[-1])
+
+    # 3. Headline.
+    best_e, best_s = fastest(rows, "ehdjax"), fastest(rows, "scipy")
+    ratio = best_e["median_s"] / best_s["median_s"] if best_e and best_s else None
+    print(f"\nfastest to reach {TARGET_NM} nm (same process, same grid):")
+    for b in (best_e, best_s):
+        print(f"  {label(b)}" + (f": {b['median_s']:.4f} s, err {b['err_nm']:.3f} nm"
+                                 if b else ""))
+    if ratio is not None:
+        print(f"  time ratio ehdjax / scipy = {ratio:.2f}"
+              f" ({'ehdjax faster' if ratio < 1 else 'scipy faster'} by {max(ratio, 1 / ratio):.1f}x)")
+
+    # 4. Kelvin-Voigt scene, default options, for information.
+    kv_scene = ehdjax.paper_scene(
+        solid=ehdjax.KelvinVoigt(ehdjax.HalfSpace(1.08e6, 0.5), 1.5e5))
+    kv_opts = ehdjax.SolverOptions()
+    first, times, kv_sol = timed(lambda: run_ehdjax(kv_scene, ts, grid, kv_opts),
+                                 max(2, repeats // 2))
+    kv = dict(solid="KelvinVoigt(HalfSpace(1.08e6, 0.5), 1.5e5)", method=kv_opts.method,
+              rtol=kv_opts.rtol, atol=kv_opts.atol, first_call_s=first,
+              median_s=statistics.median(times), times_s=times, steps=int(kv_sol.num_steps),
+              rejected=int(kv_sol.num_rejected), status=kv_sol.message,
+              h0_end_nm=float(np.asarray(kv_sol.h_center)[-1] * 1e9))
+    print(f"\nKelvin-Voigt scene (ehdjax defaults, N = {N_NODES}): first call {first:.2f} s, "
+          f"median {kv['median_s']:.3f} s, {kv['steps']} steps ({kv['rejected']} rejected), "
+          f"{kv['status']}; h(0, {T_END_S:g} s) = {kv['h0_end_nm']:.3f} nm")
+
+    # 5. Outputs.
+    os.makedirs(args.out, exist_ok=True)
+    result = dict(
+        machine=info, quick=args.quick, repeats=repeats,
+        scene=dict(name="ehdjax.paper_scene()", velocity_m_s=137e-9, young_modulus_pa=1.08e6,
+                   poisson_ratio=0.5, t_end_s=T_END_S, dt_save_s=DT_SAVE_S,
+                   grid=f"ehdjax.make_grid(n={N_NODES})"),
+        error_definition="max over save times of |h(0,t) - h_ref(0,t)| in nm",
+        reference=dict(method="kvaerno5", rtol=1e-8, atol=1e-8, steps=int(ref_sol.num_steps),
+                       time_incl_compile_s=ref_time, h0_end_nm=float(ref[-1] * 1e9)),
+        validation=validation, target_nm=TARGET_NM, rows=rows,
+        headline=dict(ehdjax=best_e, scipy=best_s, ratio_ehdjax_over_scipy=ratio),
+        kelvin_voigt=kv,
+    )
+    json_path = os.path.join(args.out, f"{stem}.json")
+    with open(json_path, "w") as f:
+        json.dump(result, f, indent=1)
+    png_path = os.path.join(args.out, f"{stem}.png")
+    plot(rows, png_path)
+    print(f"\nwrote {json_path} and {png_path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,164 @@
+"""The forward solver: conservation, limits, statuses, retracing, gradients, bad input."""
+
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ehdjax as ej
+from ehdjax import _lubrication as lub
+from ehdjax._integrate import _simulate, build_dynamics
+
+# Small grid shared by most tests so compiled functions are reused.
+GRID = ej.make_grid(n=61)
+TS = np.linspace(0.0, 30.0, 31)
+E = 1.08e6
+
+
+def _scene(solid=None, **kw):
+    return ej.paper_scene(solid=ej.HalfSpace(E, 0.5) if solid is None else solid, **kw)
+
+
+@pytest.mark.parametrize("far_field", ["matched", "zero_pressure"])
+@pytest.mark.parametrize("kind", ["elastic", "viscoelastic"])
+def test_discrete_volume_balance(kind, far_field):
+    # d/dt sum_i A_i h_i equals the flux through r_max, to round-off: the finite-volume
+    # fluxes telescope. h(t, y) is differentiated along the ODE's own rate.
+    grid = ej.make_grid(n=61, far_field=far_field)
+    solid = ej.HalfSpace(E, 0.5) if kind == "elastic" else ej.KelvinVoigt(ej.HalfSpace(E, 0.5), 1e5)
+    dyn, _ = build_dynamics(_scene(solid), grid)
+    y = dyn.initial_state()
+    for _ in range(3):  # walk away from the trivial initial state with explicit steps
+        y = y + 0.02 * dyn.rate(0.1, y)
+    t = 0.15
+    rate = dyn.rate(t, y)
+    _, dh = jax.jvp(lambda tt, yy: dyn.fields(tt, yy).h, (t, y), (1.0, rate))
+    f = dyn.fields(t, y)
+    m = grid.n_free
+    lhs = jnp.sum(jnp.asarray(grid.cell_area[:m]) * dh[:m])
+    rhs = lub.boundary_flux(grid, f.h, f.p)
+    scale = jnp.sum(jnp.abs(jnp.asarray(grid.cell_area[:m]) * dh[:m]))
+    assert abs(float(lhs - rhs)) < 1e-10 * float(scale)
+
+
+def _h_center(scene, grid=GRID, ts=TS, **opts):
+    sol = ej.simulate(scene, ts, grid, ej.SolverOptions(**opts))
+    assert sol.finished, sol.message
+    return np.asarray(sol.h[:, 0])
+
+
+def test_stiff_film_recovers_rigid_reynolds():
+    # E -> inf: the elastic solution tends to Reynolds' rigid ODE with the same spring.
+    # The gap perturbation is linear in the compliance, so the difference falls as 1/E
+    # until the grid's own Reynolds error (O(dr^2), ~1e-3 nm here) is reached.
+    rigid = _h_center(_scene(ej.Rigid()), rtol=1e-8, atol=1e-8)
+    errs = [np.max(np.abs(_h_center(_scene(ej.HalfSpace(e, 0.5)), rtol=1e-8, atol=1e-8) - rigid))
+            for e in (1e8, 1e9)]
+    assert errs[1] < 1e-9  # under a nanometre at 1 GPa (8 nm at 100 MPa)
+    ratio = errs[0] / errs[1]
+    assert 7.0 < ratio < 13.0, (errs, ratio)
+
+
+def test_small_solid_viscosity_recovers_elastic():
+    # tau = eta_s / E -> 0: the Kelvin-Voigt film tends to the elastic one, linearly in tau.
+    elastic = _h_center(_scene(), rtol=1e-8, atol=1e-8)
+    errs = []
+    for tau in (1e-2, 1e-3):
+        kv = ej.KelvinVoigt(ej.HalfSpace(E, 0.5), tau * E)
+        errs.append(np.max(np.abs(_h_center(_scene(kv), rtol=1e-8, atol=1e-8) - elastic)))
+    ratio = errs[0] / errs[1]
+    assert errs[1] < 1e-9
+    assert 7.0 < ratio < 13.0, (errs, ratio)
+
+
+def test_rigid_contact_stops_at_floor():
+    # Rigid surfaces under a steady drive reach contact: the run must stop at the floor
+    # with everything before it finite and everything after it marked invalid.
+    ts = np.linspace(0, 60, 61)
+    sol = ej.simulate(_scene(ej.Rigid()), ts, GRID, ej.SolverOptions(min_gap_m=2e-9))
+    assert int(sol.status) == 1
+    assert "minimum gap" in sol.message
+    valid = np.asarray(sol.valid)
+    assert valid[0] and not valid[-1]
+    assert np.all(np.isfinite(np.asarray(sol.h)[valid]))
+    assert np.all(np.isnan(np.asarray(sol.h)[~valid]))
+    t_stop = float(sol.t_final)
+    assert ts[valid][-1] <= t_stop < ts[~valid][0]
+    # Stopping time located by a root find: the last valid gap is above the floor.
+    assert np.asarray(sol.x0)[valid][-1] > 2e-9
+
+
+def test_step_limit_is_reported():
+    sol = ej.simulate(_scene(), TS, GRID, ej.SolverOptions(max_steps=5))
+    assert int(sol.status) == 2
+    assert "max_steps" in sol.message
+
+
+def test_new_parameter_values_do_not_recompile():
+    opts = ej.SolverOptions()
+    ej.simulate(_scene(), TS, GRID, opts)
+    before = _simulate._cache_size()
+    ej.simulate(ej.paper_scene(velocity=200e-9, solid=ej.HalfSpace(2e6, 0.4), initial_gap=3e-6),
+                TS, GRID, opts)
+    ej.simulate(_scene(ej.HalfSpace(5e5, 0.5)), TS + 1.0, GRID, opts)
+    assert _simulate._cache_size() == before
+
+
+def _loss(log_e, log_eta, adjoint):
+    solid = ej.KelvinVoigt(ej.HalfSpace(jnp.exp(log_e), 0.5), jnp.exp(log_eta))
+    sol = ej.simulate(ej.paper_scene(solid=solid), jnp.asarray([5.0, 15.0]), GRID,
+                      ej.SolverOptions(rtol=1e-9, atol=1e-9, adjoint=adjoint))
+    return sol.h[-1, 0] * 1e9  # nm
+
+
+def test_gradients_match_finite_differences():
+    # Central differences with step 1e-4 in log-parameters: truncation ~1e-8 relative,
+    # solver noise ~rtol/step = 1e-5 relative; so 1e-4 relative agreement is meaningful.
+    x = (np.log(E), np.log(1e5))
+    fwd = jax.jacfwd(_loss, argnums=(0, 1))(*x, "forward")
+    rev = jax.grad(_loss, argnums=(0, 1))(*x, "recursive")
+    step = 1e-4
+    fd = [(_loss(x[0] + step, x[1], "recursive") - _loss(x[0] - step, x[1], "recursive")) / (2 * step),
+          (_loss(x[0], x[1] + step, "recursive") - _loss(x[0], x[1] - step, "recursive")) / (2 * step)]
+    for g in (fwd, rev):
+        for gi, fi in zip(g, fd):
+            assert abs(float(gi) - float(fi)) < 1e-4 * abs(float(fi)) + 1e-6, (g, fd)
+    assert abs(float(fd[0])) > 1.0  # the gap does depend on E at this scale
+
+
+@pytest.mark.parametrize(
+    "make, fragment",
+    [
+        (lambda: ej.Fluid(-0.2), "Fluid.viscosity"),
+        (lambda: ej.Sphere(0.0), "Sphere.radius"),
+        (lambda: ej.Drive(0.0, 1e-7, 1e-6), "Drive.stiffness"),
+        (lambda: ej.Drive(100.0, 1e-7, -1e-6), "Drive.initial_gap"),
+        (lambda: ej.Drive(100.0, float("nan"), 1e-6), "Drive.velocity"),
+        (lambda: ej.HalfSpace(-1e6, 0.5), "young_modulus"),
+        (lambda: ej.HalfSpace(1e6, 0.6), "poisson_ratio"),
+        (lambda: ej.KelvinVoigt(ej.HalfSpace(1e6, 0.5), -1.0), "solid_viscosity"),
+        (lambda: ej.KelvinVoigt(ej.Rigid(), 1.0), "elastic film"),
+        (lambda: ej.HalfSpace("soft", 0.5), "must be a number"),
+    ],
+)
+def test_bad_scene_parameters_are_refused(make, fragment):
+    with pytest.raises(ej.SceneError, match=fragment):
+        make()
+
+
+def test_bad_save_times_are_refused():
+    with pytest.raises(ej.SceneError, match="strictly increasing"):
+        ej.simulate(_scene(), [0.0, 2.0, 1.0], GRID)
+    with pytest.raises(ej.SceneError, match=">= 0"):
+        ej.simulate(_scene(), [-1.0, 2.0], GRID)
+
+
+def test_float32_mode_is_refused_with_instructions():
+    code = "import ehdjax as ej; ej.paper_scene()"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={"JAX_ENABLE_X64": "0", "PATH": ""})
+    assert out.returncode != 0
+    assert "jax_enable_x64" in out.stderr and "Float32Error" in out.stderr
