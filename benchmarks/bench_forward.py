@@ -71,6 +71,7 @@ def machine_info() -> dict:
         jax=jax.__version__, jax_backend=jax.default_backend(), diffrax=diffrax.__version__,
         numpy=np.__version__, scipy=scipy.__version__,
         openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
+        load_average_at_start=os.getloadavg(),
     )
 
 
@@ -229,10 +230,13 @@ def main(argv=None):
 
     # 2. Tolerance sweeps.
     if args.quick:
-        ehd_cfgs = [("kvaerno3", 1e-5), ("kvaerno5", 1e-6)]
+        ehd_cfgs = [("kvaerno3", 1e-3), ("kvaerno3", 1e-5), ("kvaerno5", 1e-6)]
         sp_cfgs = [("BDF", 1e-5, 1.0), ("BDF", 1e-6, 1.0), ("Radau", 1e-5, 1.0)]
     else:
-        ehd_cfgs = [(m, tol) for m in ("kvaerno3", "kvaerno5") for tol in (1e-4, 1e-5, 1e-6, 1e-7)]
+        # 1e-3 extends the brief's 1e-4..1e-7: ehdjax's error is far below its tolerance,
+        # so without it the fastest ehdjax run that meets the target is not bracketed.
+        ehd_cfgs = [(m, tol) for m in ("kvaerno3", "kvaerno5")
+                    for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)]
         sp_cfgs = [(m, tol, fac) for m in ("BDF", "Radau")
                    for tol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8) for fac in (1.0, 1e-3)]
     print(f"\n{repeats} timed repeats per configuration; times in s; err in nm")
@@ -249,14 +253,34 @@ def main(argv=None):
 
     # 3. Headline.
     best_e, best_s = fastest(rows, "ehdjax"), fastest(rows, "scipy")
-    ratio = best_e["median_s"] / best_s["median_s"] if best_e and best_s else None
     print(f"\nfastest to reach {TARGET_NM} nm (same process, same grid):")
     for b in (best_e, best_s):
         print(f"  {label(b)}" + (f": {b['median_s']:.4f} s, err {b['err_nm']:.3f} nm"
                                  if b else ""))
-    if ratio is not None:
-        print(f"  time ratio ehdjax / scipy = {ratio:.2f}"
-              f" ({'ehdjax faster' if ratio < 1 else 'scipy faster'} by {max(ratio, 1 / ratio):.1f}x)")
+    headline = dict(ehdjax=best_e, scipy=best_s, ratio_ehdjax_over_scipy=None)
+    if best_e and best_s:
+        # Re-time the two winners alternately, so that load from other processes hits both.
+        opts = ehdjax.SolverOptions(rtol=best_e["rtol"], atol=best_e["atol"],
+                                    method=best_e["method"])
+        te, tsp = [], []
+        for _ in range(2 * repeats):
+            t0 = time.perf_counter()
+            run_ehdjax(scene, ts, grid, opts)
+            te.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            baseline_scipy.solve_fields(n=N_NODES, rtol=best_s["rtol"], atol=best_s["atol"],
+                                        method=best_s["method"], ts=ts)
+            tsp.append(time.perf_counter() - t0)
+        ratio = statistics.median(te) / statistics.median(tsp)
+        headline.update(interleaved_ehdjax_s=te, interleaved_scipy_s=tsp,
+                        ratio_ehdjax_over_scipy=ratio,
+                        ratio_of_minima=min(te) / min(tsp))
+        print(f"  interleaved re-timing ({2 * repeats} pairs): ehdjax median "
+              f"{statistics.median(te):.4f} s (min {min(te):.4f}), scipy median "
+              f"{statistics.median(tsp):.4f} s (min {min(tsp):.4f})")
+        print(f"  time ratio ehdjax / scipy = {ratio:.2f} (ratio of minima "
+              f"{min(te) / min(tsp):.2f}): "
+              f"{'ehdjax faster' if ratio < 1 else 'scipy faster'} by {max(ratio, 1 / ratio):.1f}x")
 
     # 4. Kelvin-Voigt scene, default options, for information.
     kv_scene = ehdjax.paper_scene(
@@ -275,6 +299,9 @@ def main(argv=None):
 
     # 5. Outputs.
     os.makedirs(args.out, exist_ok=True)
+    info["load_average_at_end"] = os.getloadavg()
+    print(f"load average at start {info['load_average_at_start']}, at end "
+          f"{info['load_average_at_end']} (other processes on the machine skew timings)")
     result = dict(
         machine=info, quick=args.quick, repeats=repeats,
         scene=dict(name="ehdjax.paper_scene()", velocity_m_s=137e-9, young_modulus_pa=1.08e6,
@@ -284,7 +311,7 @@ def main(argv=None):
         reference=dict(method="kvaerno5", rtol=1e-8, atol=1e-8, steps=int(ref_sol.num_steps),
                        time_incl_compile_s=ref_time, h0_end_nm=float(ref[-1] * 1e9)),
         validation=validation, target_nm=TARGET_NM, rows=rows,
-        headline=dict(ehdjax=best_e, scipy=best_s, ratio_ehdjax_over_scipy=ratio),
+        headline=headline,
         kelvin_voigt=kv,
     )
     json_path = os.path.join(args.out, f"{stem}.json")

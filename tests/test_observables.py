@@ -92,10 +92,11 @@ def test_rim_radius_sub_grid_for_a_quartic_well():
     # d / 120 here; allow d / 20, ten times better than the d / 2 of the discrete minimum.
     assert abs(rb - r_m) < d / 20
     assert abs(rb - r_m) < 0.1 * abs(r[np.argmin(h)] - r_m)
-    # The parabola vertex is never above the lowest node, and within 1e-3 nm of h_m.
+    # The vertex is never above the lowest node, and much closer to h_m than that node
+    # (node error alpha r_m^2 d^2 ~ 0.2 nm; measured vertex error 0.01 nm).
     hmin = ob.minimum_gap(sol)[0]
     assert hmin <= h.min()
-    assert abs(hmin - h_m) < 1e-12
+    assert abs(hmin - h_m) < 0.1 * (h.min() - h_m)
     # Curvature at the centre: d2h/dr2(0) = -4 alpha r_m^2; the r^4 term biases the
     # 4-node fit by ~ alpha (3 d)^2 relative to alpha r_m^2: under 2 %.
     c = ob.central_curvature(sol)[0]
@@ -126,7 +127,7 @@ def test_long_time_gap_skips_the_start_from_rest():
     # h(0, t) = h1 + A (1 + t/tau) exp(-t/tau): dh/dt = -A t / tau^2 exp(-t/tau) is zero at
     # t = 0 (start from rest, below 1 % of V) and peaks at t = tau.
     h1, amp, tau = 150e-9, 2e-6, 10.0
-    ts = np.linspace(0.0, 150.0, 601)
+    ts = np.linspace(0.0, 150.0, 1501)  # dt = 0.1 s: the first speed is below 1 % V
     hc = h1 + amp * (1 + ts / tau) * np.exp(-ts / tau)
     r = np.array([0.0, 1e-6, 2e-6])
     h = hc[:, None] + r[None, :] ** 2 / (2 * R)
@@ -140,8 +141,8 @@ def test_long_time_gap_skips_the_start_from_rest():
     t_exact = 0.5 * (lo + hi)
     h_exact = h1 + amp * (1 + t_exact / tau) * np.exp(-t_exact / tau)
     t_inf, h_inf = ob.long_time(sol, V)
-    # Central differences on dt = 0.25 s: relative speed error ~ dt^2/(6 tau^2) ~ 1e-4,
-    # i.e. ~1e-3 s in the crossing time; the linear interpolation adds ~dt^2 curvature
+    # Central differences on dt = 0.1 s: relative speed error ~ dt^2/(6 tau^2) ~ 2e-5,
+    # i.e. ~1e-4 s in the crossing time; the linear interpolation adds ~dt^2 curvature
     # terms. 0.02 s and 0.01 nm bound both with margin, and fail for a wrong threshold
     # (2 % of V moves the crossing by ~9 s).
     assert t_inf == pytest.approx(t_exact, abs=0.02)

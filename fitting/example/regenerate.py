@@ -1,0 +1,67 @@
+"""Regenerate the bundled synthetic experiment (``python -m fitting.example.regenerate``).
+
+Truth (documented in README.md beside this file): the paper's thick-film scene, a
+Kelvin-Voigt half-space with E = 1.08 MPa, nu = 0.5, eta_s = 1.5e5 Pa s; eta = 0.2 Pa s,
+R = 1.75 cm, k = 165.3 N/m; three runs at 69, 137 and 355 nm/s (the last stops after
+8.3 um of motor travel); Gaussian noise of 1 nm (seed 2026) on every gap. Made with the
+forward solver on a grid finer than the fit's (N = 321), at tight tolerance.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+TRUTH = {"E_Pa": 1.08e6, "eta_s_Pa_s": 1.5e5, "nu": 0.5}
+RUNS = [  # velocity nm/s, h00 nm, duration s, motor stop s
+    (69.0, 2600.0, 60.0, None),
+    (137.0, 2500.0, 60.0, None),
+    (355.0, 2550.0, 40.0, 8.3e3 / 355.0),
+]
+NOISE_NM = 1.0
+TIME_STEP_S = 2.0
+R_STEP_UM = 5.0
+R_MAX_UM = 200.0
+
+
+def main(folder: Path = Path(__file__).parent) -> None:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import ehdjax as ej
+    from ehdjax._sampling import gap_at_points
+
+    rng = np.random.default_rng(2026)
+    solid = ej.KelvinVoigt(ej.HalfSpace(TRUTH["E_Pa"], TRUTH["nu"]), TRUTH["eta_s_Pa_s"])
+    toml = ["# Synthetic experiment made by regenerate.py (truth in README.md).",
+            "[fluid]", "viscosity_Pa_s = 0.2", "", "[sphere]", "radius_m = 0.0175", "",
+            "[spring]", "stiffness_N_per_m = 165.3", "", "[film]", "poisson_ratio = 0.5", ""]
+    for v, h00, duration, stop in RUNS:
+        times = np.arange(0.0, duration + 1e-9, TIME_STEP_S)
+        radii = np.arange(0.0, R_MAX_UM + 1e-9, R_STEP_UM) * 1e-6
+        scene = ej.Scene(ej.Fluid(0.2), ej.Sphere(0.0175),
+                         ej.Drive(165.3, v * 1e-9, h00 * 1e-9, stop), solid)
+        grid = ej.make_grid(n=321, r_core=max(1.5, 1.2 * R_MAX_UM * 1e-6 / np.sqrt(2 * 0.0175 * h00 * 1e-9)))
+        sol = ej.simulate(scene, times, grid, ej.SolverOptions(rtol=1e-8, atol=1e-8))
+        assert sol.finished, sol.message
+        tt, rr = np.meshgrid(np.arange(times.size), radii, indexing="ij")
+        h = np.asarray(gap_at_points(sol, 0.0175, tt.ravel(), rr.ravel()))
+        h_noisy = h * 1e9 + NOISE_NM * rng.standard_normal(h.size)
+        name = f"v{int(v)}"
+        with open(folder / f"{name}.csv", "w") as fh:
+            fh.write("t_s,r_um,h_nm\n")
+            for t, r, hh in zip(times[tt.ravel()], rr.ravel() * 1e6, h_noisy):
+                fh.write(f"{t:.6g},{r:.6g},{hh:.4f}\n")
+        toml += ["[[run]]", f"velocity_nm_per_s = {v}", f'profiles = "{name}.csv"']
+        if stop is not None:
+            toml.append(f"motor_stop_s = {stop:.6g}")
+        toml.append("")
+        print(f"{name}: {h.size} points, final central gap {h[tt.ravel() == times.size - 1][0] * 1e9:.1f} nm")
+    (folder / "experiment.toml").write_text("\n".join(toml))
+
+
+if __name__ == "__main__":
+    main()
