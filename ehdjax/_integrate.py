@@ -52,7 +52,7 @@ class SolverOptions:
     rtol: float = 1e-5
     atol: float = 1e-5
     method: str = "kvaerno3"
-    newton_factor: float = 1.0
+    newton_factor: float = 10.0
     pcoeff: float = 0.3
     icoeff: float = 0.3
     max_steps: int = 20_000

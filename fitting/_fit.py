@@ -11,6 +11,7 @@ other by ``lax.map`` inside one compiled function, so a fit compiles once.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from typing import Callable, NamedTuple
@@ -171,26 +172,39 @@ def _unpack(theta, layout: _Layout, fixed_log_e, fixed_log_eta, n_runs):
     return log_e, log_eta, offsets
 
 
-def make_residuals(experiment: Experiment, layout: _Layout, grid, options) -> Callable:
+class _Constants(NamedTuple):
+    """The experiment's known apparatus values (hashable, so compiled fits are shared)."""
+
+    viscosity: float
+    radius: float
+    stiffness: float
+    poisson: float
+
+    @staticmethod
+    def of(experiment: Experiment) -> "_Constants":
+        return _Constants(float(experiment.viscosity_Pa_s), float(experiment.radius_m),
+                          float(experiment.stiffness_N_per_m), float(experiment.poisson_ratio))
+
+
+def make_residuals(consts: _Constants, layout: _Layout, grid, options) -> Callable:
     """``residuals(theta, batch, fixed_log_e, fixed_log_eta) -> (res_nm (R, P), ok (R,))``."""
-    nu = experiment.poisson_ratio
 
     def residuals(theta, batch: _Batch, fixed_log_e, fixed_log_eta):
         n_runs = batch.velocity.shape[0]
         log_e, log_eta, offsets = _unpack(theta, layout, fixed_log_e, fixed_log_eta, n_runs)
-        elastic = ej.HalfSpace(jnp.exp(log_e), nu)
+        elastic = ej.HalfSpace(jnp.exp(log_e), consts.poisson)
         solid = ej.KelvinVoigt(elastic, jnp.exp(log_eta)) if layout.viscoelastic else elastic
 
         def one(args):
             v, h00, t_stop, times, idx, r, h, mask, offset = args
             scene = ej.Scene(
-                fluid=ej.Fluid(experiment.viscosity_Pa_s),
-                sphere=ej.Sphere(experiment.radius_m),
-                drive=ej.Drive(experiment.stiffness_N_per_m, v, h00 + 1e-9 * offset, t_stop),
+                fluid=ej.Fluid(consts.viscosity),
+                sphere=ej.Sphere(consts.radius),
+                drive=ej.Drive(consts.stiffness, v, h00 + 1e-9 * offset, t_stop),
                 solid=solid,
             )
             sol = ej.simulate(scene, times, grid, options)
-            model = gap_at_points(sol, experiment.radius_m, idx, r)
+            model = gap_at_points(sol, consts.radius, idx, r)
             ok = sol.status == 0
             res = jnp.where(ok, (model - h) * 1e9 * mask, jnp.nan)
             return res, ok
@@ -198,6 +212,26 @@ def make_residuals(experiment: Experiment, layout: _Layout, grid, options) -> Ca
         return jax.lax.map(one, tuple(batch) + (offsets,))
 
     return residuals
+
+
+@functools.lru_cache(maxsize=16)
+def _evaluator(consts: _Constants, layout: _Layout, grid, options):
+    """Compiled ``theta -> (loss, residuals, Jacobian)``; one compile per configuration."""
+    residuals = make_residuals(consts, layout, grid, options)
+
+    @jax.jit
+    def evaluate(theta, batch, fixed_log_e, fixed_log_eta):
+        def flat(th):
+            res, ok = residuals(th, batch, fixed_log_e, fixed_log_eta)
+            return res.reshape(-1), (res.reshape(-1), ok)
+
+        # One forward-mode pass gives the residuals and their Jacobian together.
+        jac, (r_flat, ok) = jax.jacfwd(flat, has_aux=True)(theta)
+        good = jnp.all(ok) & jnp.all(jnp.isfinite(r_flat)) & jnp.all(jnp.isfinite(jac))
+        loss = jnp.where(good, jnp.sum(jnp.where(good, r_flat, 0.0) ** 2), jnp.inf)
+        return loss, jnp.where(good, r_flat, 0.0), jnp.where(good, jac, 0.0)
+
+    return evaluate
 
 
 def _flat(res, mask):
@@ -247,17 +281,10 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     if theta.size == 0:
         raise ValueError("nothing to fit: every parameter is held fixed")
 
-    residuals = make_residuals(experiment, layout, grid, options)
+    compiled = _evaluator(_Constants.of(experiment), layout, grid, options)
 
-    @jax.jit
     def evaluate(theta):
-        res, ok = residuals(theta, batch, fixed_log_e, fixed_log_eta)
-        jac = jax.jacfwd(lambda th: residuals(th, batch, fixed_log_e, fixed_log_eta)[0])(theta)
-        r_flat = res.reshape(-1)
-        j_flat = jac.reshape(r_flat.shape[0], -1)
-        good = jnp.all(ok) & jnp.all(jnp.isfinite(r_flat)) & jnp.all(jnp.isfinite(j_flat))
-        loss = jnp.where(good, jnp.sum(jnp.where(good, r_flat, 0.0) ** 2), jnp.inf)
-        return loss, jnp.where(good, r_flat, 0.0), jnp.where(good, j_flat, 0.0)
+        return compiled(theta, batch, fixed_log_e, fixed_log_eta)
 
     optimizer = levenberg_marquardt()
     opt_state = optimizer.init(theta)
@@ -333,7 +360,7 @@ def _scan_young_modulus(experiment, runs, batch, say) -> float:
     layout = _Layout(True, False, False, ())
     grid = grid_for(experiment, runs, n=61)
     options = ej.SolverOptions(rtol=1e-4, atol=1e-4)
-    residuals = make_residuals(experiment, layout, grid, options)
+    residuals = make_residuals(_Constants.of(experiment), layout, grid, options)
     candidates = np.log(np.logspace(3, 9, 13))
 
     @jax.jit
