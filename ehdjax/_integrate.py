@@ -20,6 +20,7 @@ import optimistix as optx
 
 from ._config import require_x64
 from ._grid import RadialGrid, make_grid
+from ._rosenbrock import Rodas5P, Rodas5PHermite
 from ._scales import Scales
 from ._scene import Scene, SceneError
 from ._solids import MotorTravel, Spring
@@ -38,8 +39,10 @@ class SolverOptions:
 
     Attributes:
         rtol, atol: step-controller tolerances on the nondimensional state.
-        method: "kvaerno3", "kvaerno4" or "kvaerno5" (ESDIRK, L-stable).
-        newton_factor: the Newton (root-finder) tolerance is this times the step
+        method: "rodas5p" (default: Rosenbrock, one Jacobian and LU per step, handles
+            the differential-algebraic Kelvin-Voigt form and the rigid limit), or
+            diffrax's ESDIRK "kvaerno3"/"kvaerno4"/"kvaerno5" (ODE forms only).
+        newton_factor: (Kvaerno only) the Newton tolerance is this times the step
             controller's: a looser root finder rejects fewer steps at no loss of accuracy.
         pcoeff, icoeff: PID step-size controller coefficients.
         max_steps: step limit; reaching it is reported, never silently truncated.
@@ -49,9 +52,9 @@ class SolverOptions:
             "forward" (forward-mode: best for a few parameters, as in fitting).
     """
 
-    rtol: float = 1e-5
-    atol: float = 1e-5
-    method: str = "kvaerno3"
+    rtol: float = 1e-6
+    atol: float = 1e-6
+    method: str = "rodas5p"
     newton_factor: float = 10.0
     pcoeff: float = 0.3
     icoeff: float = 0.3
@@ -73,6 +76,7 @@ class SolverOptions:
 
 
 _METHODS = {
+    "rodas5p": Rodas5P,
     "kvaerno3": diffrax.Kvaerno3,
     "kvaerno4": diffrax.Kvaerno4,
     "kvaerno5": diffrax.Kvaerno5,
@@ -183,29 +187,50 @@ def build_dynamics(scene: Scene, grid: RadialGrid):
     return scene.solid.dynamics(scales, grid, spring), scales
 
 
-@functools.partial(jax.jit, static_argnames=("grid", "options"))
-def _simulate(scene: Scene, ts, grid: RadialGrid, options: SolverOptions) -> Solution:
-    dyn, scales = build_dynamics(scene, grid)
-    ts_hat = ts / scales.time
-    floor = options.min_gap_m / scales.gap
-
-    def vector_field(t, y, args):
-        return dyn.rate(t, y)
-
-    def above_floor(t, y, args, **kwargs):
-        # A float condition, so the stop time is located by a root find, not a step end.
-        return dyn.min_gap(t, y) - floor
-
+def _solver_for(dyn, options: SolverOptions):
+    """The diffrax solver and vector field for ``M dy/dt = f``; and whether save times
+    must be step ends (Rodas5P's linear dense output on a singular M)."""
+    mass = dyn.mass_matrix()
+    if options.method == "rodas5p":
+        if dyn.algebraic:
+            solver = Rodas5P(mass=mass)
+        else:
+            solver = Rodas5PHermite(mass=mass, mass_inverse=jnp.linalg.inv(mass))
+        return solver, (lambda t, y, args: dyn.implicit_rhs(t, y)), dyn.algebraic
+    if dyn.algebraic:
+        raise SceneError(
+            f"method {options.method!r} integrates ODEs only; this film's model is "
+            "differential-algebraic: use SolverOptions(method='rodas5p')"
+        )
     solver = _METHODS[options.method](
         root_finder=diffrax.VeryChord(
             rtol=options.rtol * options.newton_factor,
             atol=options.atol * options.newton_factor,
         )
     )
+    # Constant mass matrix: inverted once per solve, never per step.
+    mass_inverse = jnp.linalg.inv(mass)
+    return solver, (lambda t, y, args: mass_inverse @ dyn.implicit_rhs(t, y)), False
+
+
+@functools.partial(jax.jit, static_argnames=("grid", "options"))
+def _simulate(scene: Scene, ts, grid: RadialGrid, options: SolverOptions) -> Solution:
+    dyn, scales = build_dynamics(scene, grid)
+    ts_hat = ts / scales.time
+    floor = options.min_gap_m / scales.gap
+
+    solver, vector_field, saves_at_steps = _solver_for(dyn, options)
+
+    def above_floor(t, y, args, **kwargs):
+        # A float condition, so the stop time is located by a root find, not a step end.
+        return dyn.min_gap(t, y) - floor
+
     jump_ts = None if dyn.spring.motor.t_stop is None else jnp.reshape(dyn.spring.motor.t_stop, (1,))
     controller = diffrax.PIDController(
         rtol=options.rtol, atol=options.atol, pcoeff=options.pcoeff,
         icoeff=options.icoeff, jump_ts=jump_ts,
+        # Rodas5P's dense output is linear: make every save time a step end.
+        step_ts=ts_hat if saves_at_steps else None,
     )
     adjoint = (diffrax.ForwardMode() if options.adjoint == "forward"
                else diffrax.RecursiveCheckpointAdjoint())

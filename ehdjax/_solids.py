@@ -20,6 +20,7 @@ Units inside: see ``_scales``. Here ``d(t) = min(t, t_stop)`` is the motor trave
 from __future__ import annotations
 
 import abc
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -66,15 +67,24 @@ class Spring(eqx.Module):
 
 
 class AbstractDynamics(eqx.Module):
-    """A nondimensional ODE ``dy/dt = rate(t, y)`` with the fields of each state."""
+    """A nondimensional system ``M dy/dt = f(t, y)`` with the fields of each state.
+
+    M (``mass_matrix``) is constant during a solve. Where it is singular
+    (``algebraic = True``: some unknowns are fixed by constraints, not by rates), only
+    a method for differential-algebraic systems (Rodas5P) can integrate it.
+    """
 
     grid: eqx.AbstractVar[RadialGrid]
+    algebraic: eqx.AbstractClassVar[bool]
 
     @abc.abstractmethod
     def initial_state(self) -> jax.Array: ...
 
     @abc.abstractmethod
-    def rate(self, t, y) -> jax.Array: ...
+    def mass_matrix(self) -> jax.Array: ...
+
+    @abc.abstractmethod
+    def implicit_rhs(self, t, y) -> jax.Array: ...
 
     @abc.abstractmethod
     def fields(self, t, y) -> Fields: ...
@@ -198,13 +208,19 @@ def _full(grid: RadialGrid, p_free):
 
 
 class RigidDynamics(AbstractDynamics):
+    """State: the central gap x0 (one scalar). ``dx0/dt = -(8/pi) F x0``."""
+
     grid: RadialGrid = eqx.field(static=True)
     spring: Spring
+    algebraic: ClassVar[bool] = False
 
     def initial_state(self):
         return jnp.ones((1,))
 
-    def rate(self, t, y):
+    def mass_matrix(self):
+        return jnp.eye(1)
+
+    def implicit_rhs(self, t, y):
         x0 = y[0]
         force = self.spring.force(t, x0)
         # F = (pi/8) (-dx0/dt) / x0 in solver units.
@@ -212,98 +228,93 @@ class RigidDynamics(AbstractDynamics):
 
     def fields(self, t, y):
         x0 = y[0]
-        r2 = jnp.asarray(self.grid.r) ** 2
-        h = x0 + r2
-        v = -self.rate(t, y)[0]
+        h = x0 + jnp.asarray(self.grid.r) ** 2
+        v = -self.implicit_rhs(t, y)[0]
         return Fields(h=h, p=v / (8.0 * h**2), w=jnp.zeros_like(h), x0=x0,
                       force=self.spring.force(t, x0))
 
 
+def _spring_gap(grid, spring, t, p, w):
+    """``h = x0 + r^2 + w`` with ``x0 = 1 - d(t) + sigma a . p``; also x0 and F."""
+    force = jnp.dot(jnp.asarray(force_weights(grid)), p)
+    x0 = spring.x0(t, force)
+    return x0 + jnp.asarray(grid.r) ** 2 + w, x0, force
+
+
 class ElasticDynamics(AbstractDynamics):
+    """State: the pressure at the free nodes. ``B dp/dt = A(h) p + V(t)``.
+
+    ``B = C + sigma 1 a^T`` (film plus spring compliance) is constant, so this is an ODE
+    with a constant mass matrix; B tends to the rank-one spring term as E -> infinity,
+    where Rodas5P treats it as the algebraic (Reynolds) limit it becomes.
+    """
+
     grid: RadialGrid = eqx.field(static=True)
     spring: Spring
     compliance: jax.Array  # (N, N_free)
-    b_inverse: jax.Array  # (N_free, N_free)
+    algebraic: ClassVar[bool] = False
 
     @staticmethod
     def build(grid, spring, compliance):
-        a = jnp.asarray(force_weights(grid))
-        b = compliance[: grid.n_free] + spring.sigma * jnp.outer(jnp.ones(grid.n_free), a)
-        return ElasticDynamics(grid=grid, spring=spring, compliance=compliance,
-                               b_inverse=jnp.linalg.inv(b))
+        return ElasticDynamics(grid=grid, spring=spring, compliance=compliance)
 
     def initial_state(self):
         return jnp.zeros((self.grid.n_free,))
 
-    def _gap(self, t, p):
-        force = jnp.dot(jnp.asarray(force_weights(self.grid)), p)
-        x0 = self.spring.x0(t, force)
-        return x0 + jnp.asarray(self.grid.r) ** 2 + self.compliance @ p, x0, force
+    def mass_matrix(self):
+        a = jnp.asarray(force_weights(self.grid))
+        m = self.grid.n_free
+        return self.compliance[:m] + self.spring.sigma * jnp.outer(jnp.ones(m), a)
 
-    def rate(self, t, p):
-        h, _, _ = self._gap(t, p)
+    def implicit_rhs(self, t, p):
+        h, _, _ = _spring_gap(self.grid, self.spring, t, p, self.compliance @ p)
         dhdt = lub.gap_rate(self.grid, h, _full(self.grid, p))
-        return self.b_inverse @ (dhdt + self.spring.motor.velocity(t))
+        return dhdt + self.spring.motor.velocity(t)
 
     def fields(self, t, p):
-        h, x0, force = self._gap(t, p)
-        return Fields(h=h, p=_full(self.grid, p), w=self.compliance @ p, x0=x0, force=force)
+        w = self.compliance @ p
+        h, x0, force = _spring_gap(self.grid, self.spring, t, p, w)
+        return Fields(h=h, p=_full(self.grid, p), w=w, x0=x0, force=force)
 
 
 class ViscoelasticDynamics(AbstractDynamics):
+    """State: (p at the free nodes, w at all nodes). A differential-algebraic system:
+
+        sigma 1 (a . dp/dt) + dw/dt = A(h) p + V(t)     (volume balance, free nodes)
+        tau dw/dt = C p - w                              (Kelvin-Voigt film)
+
+    with ``h = 1 - d(t) + sigma a . p + r^2 + w``. The pressure is algebraic except for
+    the one direction the spring gives it; as tau -> 0 the film rows become the
+    constraint w = C p (the elastic film), which Rodas5P handles without a stiff limit.
+    """
+
     grid: RadialGrid = eqx.field(static=True)
     spring: Spring
     compliance: jax.Array  # (N, N_free)
     tau: jax.Array
+    algebraic: ClassVar[bool] = True
 
     def initial_state(self):
-        return jnp.concatenate([jnp.zeros((self.grid.n,)), jnp.ones((1,))])
+        return jnp.zeros((self.grid.n_free + self.grid.n,))
 
-    def _pressure(self, t, y):
-        """Solve for (p, dx0/dt) given (w, x0): one dense (N_free + 1) linear system
-
-            (A(h) - C/tau) p - dx0/dt = -w/tau,    a . p = F(x0, t).
-
-        ``lax.custom_linear_solve`` gives the derivative through the solve from the
-        O(N) matrix-free product and the same LU, instead of differentiating a dense
-        matrix entry by entry (30x slower for the N-column Jacobian of the integrator).
-        """
+    def mass_matrix(self):
         grid = self.grid
-        w, x0 = y[:-1], y[-1]
-        h = x0 + jnp.asarray(grid.r) ** 2 + w
-        m = grid.n_free
+        m, n = grid.n_free, grid.n
         a = jnp.asarray(force_weights(grid))
-        c_free = self.compliance[:m]
-
-        def matvec(z):
-            p, dx0 = z[:m], z[m]
-            rows = lub.gap_rate(grid, h, _full(grid, p)) - c_free @ p / self.tau - dx0
-            return jnp.concatenate([rows, jnp.reshape(jnp.dot(a, p), (1,))])
-
         top = jnp.concatenate(
-            [lub.operator_matrix(grid, h) - c_free / self.tau, -jnp.ones((m, 1))], axis=1)
-        bottom = jnp.concatenate([a, jnp.zeros((1,))])[None, :]
-        lu = jax.scipy.linalg.lu_factor(
-            jax.lax.stop_gradient(jnp.concatenate([top, bottom], axis=0)))
+            [self.spring.sigma * jnp.outer(jnp.ones(m), a), jnp.eye(m, n)], axis=1)
+        bottom = jnp.concatenate([jnp.zeros((n, m)), self.tau * jnp.eye(n)], axis=1)
+        return jnp.concatenate([top, bottom], axis=0)
 
-        def solve(_, rhs):
-            return jax.scipy.linalg.lu_solve(lu, rhs)
-
-        def transpose_solve(_, rhs):
-            return jax.scipy.linalg.lu_solve(lu, rhs, trans=1)
-
-        rhs = jnp.concatenate([-w[:m] / self.tau, jnp.reshape(self.spring.force(t, x0), (1,))])
-        sol = jax.lax.custom_linear_solve(matvec, rhs, solve, transpose_solve)
-        return h, sol[:m], sol[m]
-
-    def rate(self, t, y):
-        w = y[:-1]
-        _, p, dx0 = self._pressure(t, y)
-        dw = (self.compliance @ p - w) / self.tau
-        return jnp.concatenate([dw, jnp.reshape(dx0, (1,))])
+    def implicit_rhs(self, t, y):
+        m = self.grid.n_free
+        p, w = y[:m], y[m:]
+        h, _, _ = _spring_gap(self.grid, self.spring, t, p, w)
+        volume = lub.gap_rate(self.grid, h, _full(self.grid, p)) + self.spring.motor.velocity(t)
+        return jnp.concatenate([volume, self.compliance @ p - w])
 
     def fields(self, t, y):
-        h, p, _ = self._pressure(t, y)
-        x0 = y[-1]
-        return Fields(h=h, p=_full(self.grid, p), w=y[:-1], x0=x0,
-                      force=self.spring.force(t, x0))
+        m = self.grid.n_free
+        p, w = y[:m], y[m:]
+        h, x0, force = _spring_gap(self.grid, self.spring, t, p, w)
+        return Fields(h=h, p=_full(self.grid, p), w=w, x0=x0, force=force)

@@ -101,7 +101,7 @@ def test_fit_modulus_cli_on_example(tmp_path):
     assert abs(payload["E_Pa"] / 1.08e6 - 1) < 0.05
     for name in ("profiles.png", "central_gap.png", "residuals.png", "loss.png", "report.md"):
         assert (out / name).stat().st_size > 1000
-    assert "E =" in run.stdout
+    assert run.stdout.startswith("E ") and "eta_s" in run.stdout
     # A second run refuses to overwrite.
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 2 and "--force" in again.stderr

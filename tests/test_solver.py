@@ -23,25 +23,43 @@ def _scene(solid=None, **kw):
 
 
 @pytest.mark.parametrize("far_field", ["matched", "zero_pressure"])
-@pytest.mark.parametrize("kind", ["elastic", "viscoelastic"])
-def test_discrete_volume_balance(kind, far_field):
-    # d/dt sum_i A_i h_i equals the flux through r_max, to round-off: the finite-volume
-    # fluxes telescope. h(t, y) is differentiated along the ODE's own rate.
+def test_discrete_volume_balance_of_the_operator(far_field):
+    # sum_i A_i dh_i/dt equals the flux through r_max to round-off, for any gap and
+    # pressure: the finite-volume fluxes telescope.
     grid = ej.make_grid(n=61, far_field=far_field)
+    rng = np.random.default_rng(0)
+    h = jnp.asarray(0.1 + rng.random(grid.n) + grid.r**2)
+    p = jnp.asarray(rng.standard_normal(grid.n))
+    if far_field == "zero_pressure":
+        p = p.at[-1].set(0.0)
+    area = jnp.asarray(grid.cell_area[: grid.n_free])
+    dh = lub.gap_rate(grid, h, p)
+    lhs = float(jnp.sum(area * dh))
+    rhs = float(lub.boundary_flux(grid, h, p))
+    assert abs(lhs - rhs) < 1e-12 * float(jnp.sum(jnp.abs(area * dh)))
+
+
+@pytest.mark.parametrize("kind", ["elastic", "viscoelastic"])
+def test_volume_balance_along_a_run(kind):
+    # Fluid volume inside r_max changes by the time integral of the boundary flux.
+    # Trapezoid rule on saves spaced geometrically over the start-up transient (it
+    # lasts milliseconds), then every 0.01 s to 10 s: its error is ~1e-6 of the change;
+    # the solver tolerance 1e-9 keeps the time-stepping error below that.
     solid = ej.HalfSpace(E, 0.5) if kind == "elastic" else ej.KelvinVoigt(ej.HalfSpace(E, 0.5), 1e5)
-    dyn, _ = build_dynamics(_scene(solid), grid)
-    y = dyn.initial_state()
-    for _ in range(3):  # walk away from the trivial initial state with explicit steps
-        y = y + 0.02 * dyn.rate(0.1, y)
-    t = 0.15
-    rate = dyn.rate(t, y)
-    _, dh = jax.jvp(lambda tt, yy: dyn.fields(tt, yy).h, (t, y), (1.0, rate))
-    f = dyn.fields(t, y)
-    m = grid.n_free
-    lhs = jnp.sum(jnp.asarray(grid.cell_area[:m]) * dh[:m])
-    rhs = lub.boundary_flux(grid, f.h, f.p)
-    scale = jnp.sum(jnp.abs(jnp.asarray(grid.cell_area[:m]) * dh[:m]))
-    assert abs(float(lhs - rhs)) < 1e-10 * float(scale)
+    scene = _scene(solid)
+    ts = np.concatenate([[0.0], np.logspace(-5, -1, 200, endpoint=False), np.linspace(0.1, 10.0, 1000)])
+    sol = ej.simulate(scene, ts, GRID, ej.SolverOptions(rtol=1e-9, atol=1e-9))
+    dyn, scales = build_dynamics(scene, GRID)
+    h_hat = np.asarray(sol.h) / float(scales.gap)
+    p_hat = np.asarray(sol.p) / float(scales.pressure)
+    m = GRID.n_free
+    volume = h_hat[:, :m] @ GRID.cell_area[:m]
+    flux = np.array([float(lub.boundary_flux(GRID, jnp.asarray(h), jnp.asarray(p)))
+                     for h, p in zip(h_hat, p_hat)])
+    t_hat = ts / float(scales.time)
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * (flux[1:] + flux[:-1]) * np.diff(t_hat))])
+    change = volume - volume[0]
+    assert np.max(np.abs(change - integral)) < 1e-5 * np.max(np.abs(change))
 
 
 def _h_center(scene, grid=GRID, ts=TS, **opts):

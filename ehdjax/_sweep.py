@@ -1,0 +1,418 @@
+"""Parameter sweeps: one scene, one parameter replaced by each of several values, compiled once.
+
+``sweep(scene, ts, values, field="velocity")`` builds a batched scene with ``eqx.tree_at``
+(the swept leaf gets a leading lane axis, every other parameter is shared), runs the
+existing jitted ``_simulate`` on every lane inside one compiled program (``jax.vmap`` or
+``jax.lax.map``), and returns the batched ``Solution`` plus the paper's per-lane
+observables in a ``SweepResult``. The solver runs with ``throw=False``, so each lane
+carries its own status: a lane that reaches the minimum-gap floor (status 1) stops there
+and the others run on. New values of the same count never recompile.
+
+With several devices (``len(jax.devices()) > 1``) the lane axis is sharded over a 1-D
+``jax.sharding.Mesh`` ("lanes"): the values are padded to a multiple of the device count
+(with copies of the last value, dropped again afterwards) and placed with
+``jax.device_put(values, NamedSharding(mesh, P("lanes")))``; the compiled program is
+partitioned by XLA so that each device integrates its own block of lanes (no gathers;
+the adaptive loops' scalar predicates are all-reduced, so the devices step in lockstep).
+``jax.shard_map`` is not used: lineax 0.1.1's linear solves fail its manual-sharding
+shape checks ("pytree does not match out_structure").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import os
+from typing import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._config import require_x64
+from ._grid import RadialGrid, make_grid
+from ._integrate import STATUS_MESSAGES, Solution, SolverOptions, _check_times, _simulate
+from ._scene import Scene, SceneError
+
+__all__ = ["SweepResult", "sweep", "sweep_grid", "resolve_field", "SWEEP_MODES"]
+
+SWEEP_MODES = ("auto", "vmap", "map")
+
+# Short names of the sweepable parameters. Solid parameters depend on the solid's type.
+_DRIVE = {"velocity": "velocity", "stiffness": "stiffness", "initial_gap": "initial_gap",
+          "motor_stop": "motor_stop"}
+_OTHER = {"viscosity": ("fluid", "viscosity"), "fluid_viscosity": ("fluid", "viscosity"),
+          "radius": ("sphere", "radius")}
+_SOLID = ("young_modulus", "poisson_ratio", "solid_viscosity")
+
+# CSV column (unit suffix, factor from SI) of each parameter, by its last attribute name.
+_UNITS = {
+    "velocity": ("nm_per_s", 1e9),
+    "initial_gap": ("nm", 1e9),
+    "motor_stop": ("s", 1.0),
+    "stiffness": ("N_per_m", 1.0),
+    "young_modulus": ("Pa", 1.0),
+    "solid_viscosity": ("Pa_s", 1.0),
+    "viscosity": ("Pa_s", 1.0),
+    "radius": ("m", 1.0),
+    "poisson_ratio": ("", 1.0),
+}
+
+#: CSV columns after the swept parameter's own.
+CSV_COLUMNS = ("dimple_time_s", "h_inf_nm", "final_force_N", "status", "t_final_s", "steps")
+
+
+# --------------------------------------------------------------------------- fields
+
+
+def resolve_field(scene: Scene, field: str) -> tuple[str, ...]:
+    """The attribute path of ``field`` in ``scene``, e.g. ``("drive", "velocity")``.
+
+    ``field`` is a short name (velocity, stiffness, initial_gap, motor_stop, viscosity,
+    radius, young_modulus, poisson_ratio, solid_viscosity) or a dotted path into the
+    scene ("drive.velocity", "solid.elastic.young_modulus"). ``young_modulus`` of a
+    Kelvin-Voigt film is its elastic branch's. The path must end at a parameter the scene
+    has (a motor that never stops has no ``motor_stop`` to sweep: that is structure).
+    """
+    if not isinstance(field, str) or not field:
+        raise SceneError(f"sweep field must be a parameter name such as 'velocity', got {field!r}")
+    if "." in field:
+        path = tuple(field.split("."))
+    elif field in _DRIVE:
+        path = ("drive", _DRIVE[field])
+    elif field in _OTHER:
+        path = _OTHER[field]
+    elif field in _SOLID:
+        path = _solid_path(scene, field)
+    else:
+        names = sorted([*_DRIVE, *_OTHER, *_SOLID])
+        raise SceneError(f"unknown sweep field {field!r}; use one of {', '.join(names)} "
+                         "or a dotted path such as 'drive.velocity'")
+    node = scene
+    for i, name in enumerate(path):
+        if not hasattr(node, name) or name.startswith("_"):
+            where = ".".join(("scene",) + path[:i])
+            raise SceneError(f"sweep field {field!r}: {where} ({type(node).__name__}) has no "
+                             f"parameter {name!r}")
+        node = getattr(node, name)
+    if node is None:
+        raise SceneError(f"sweep field {field!r}: scene.{'.'.join(path)} is None (a part the "
+                         "scene does not have; give it a value to sweep it)")
+    if not (isinstance(node, jax.Array) and node.ndim == 0):
+        raise SceneError(f"sweep field {field!r}: scene.{'.'.join(path)} is not a scalar "
+                         "parameter")
+    return path
+
+
+def _solid_path(scene: Scene, name: str) -> tuple[str, ...]:
+    from ._solids import AbstractElastic, KelvinVoigt
+
+    solid = scene.solid
+    kind = type(solid).__name__
+    if name == "solid_viscosity":
+        if isinstance(solid, KelvinVoigt):
+            return ("solid", "solid_viscosity")
+        raise SceneError(f"sweep field 'solid_viscosity': the scene's solid is {kind}, which has "
+                         "no solid viscosity (use KelvinVoigt(HalfSpace(E, nu), eta_s))")
+    if isinstance(solid, KelvinVoigt):
+        return ("solid", "elastic", name)
+    if isinstance(solid, AbstractElastic):
+        return ("solid", name)
+    raise SceneError(f"sweep field {name!r}: the scene's solid is {kind}, which has no {name}")
+
+
+def _getter(path):
+    def get(scene):
+        node = scene
+        for name in path:
+            node = getattr(node, name)
+        return node
+
+    return get
+
+
+def _check_values(values, field: str, path) -> np.ndarray:
+    if isinstance(values, jax.core.Tracer):
+        raise SceneError("sweep values must be concrete numbers (sweep is not traceable: "
+                         "use jax.vmap over ehdjax.simulate inside jit or grad)")
+    try:
+        arr = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise SceneError(f"sweep values for {field!r} must be numbers, got {values!r}") from None
+    if arr.ndim == 0:
+        arr = arr[None]
+    if arr.ndim != 1 or arr.size == 0:
+        raise SceneError(f"sweep values for {field!r} must be a non-empty 1-D list, got shape "
+                         f"{arr.shape}")
+    bad = ~np.isfinite(arr)
+    name = path[-1]
+    if name == "poisson_ratio":
+        bad |= (arr < 0) | (arr > 0.5)
+        kind = "lie in [0, 0.5]"
+    elif name == "motor_stop":
+        bad |= arr < 0
+        kind = "be finite and >= 0"
+    else:
+        bad |= arr <= 0
+        kind = "be positive and finite"
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise SceneError(f"sweep values for {field!r} must {kind}: value #{i + 1} is {arr[i]!r}")
+    return arr
+
+
+# --------------------------------------------------------------------------- grid
+
+
+def sweep_grid(scene: Scene, t_end: float, n: int = 241) -> RadialGrid:
+    """A grid whose uniform core covers every lane's dimple rim at ``t_end``.
+
+    ``scene`` may be batched (any leaf of shape (B,)). Lengths are in units of each lane's
+    ``sqrt(2 R h00)``; the rim grows as ``sqrt(R V t / 2)`` (the paper's law) while the
+    motor runs. The core is ``max(1.5, 1.2 rim / L)`` rounded up to a multiple of 0.25 (so
+    that nearby sweeps share one compiled program), ``r_max = max(10, 4 core)``; for the
+    paper scene below about 270 nm/s over 60 s it is ``make_grid(n)``, the default grid.
+    """
+    drive = scene.drive
+    radius = np.asarray(scene.sphere.radius, dtype=np.float64)
+    h00 = np.asarray(drive.initial_gap, dtype=np.float64)
+    velocity = np.asarray(drive.velocity, dtype=np.float64)
+    t = float(t_end)
+    if drive.motor_stop is not None:
+        t = np.minimum(t, np.asarray(drive.motor_stop, dtype=np.float64))
+    rim = np.sqrt(radius * velocity * np.maximum(t, 0.0) / 2.0)
+    length = np.sqrt(2.0 * radius * h00)
+    core = max(1.5, float(np.max(1.2 * rim / length)))
+    core = math.ceil(core * 4.0 - 1e-9) / 4.0
+    return make_grid(n=n, r_max=max(10.0, 4.0 * core), r_core=core)
+
+
+# --------------------------------------------------------------------------- result
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SweepResult:
+    """The lanes of a sweep: the batched solution and per-lane observables (SI units).
+
+    Attributes:
+        field: the swept parameter as given; ``path`` its attribute path in the scene.
+        values: (B,) the swept values, SI.
+        scene: the batched scene (the swept leaf has shape (B,), the rest is shared).
+        solution: the batched ``Solution``; every array has a leading lane axis (B, ...).
+        dimple_time: (B,) s, first time the central curvature turns negative (NaN: none).
+        h_inf: (B,) m, central gap once |dh(0)/dt| < 1 % of V (NaN: not reached).
+        final_force: (B,) N, force at the last valid save time (NaN: none valid).
+        status: (B,) 0 finished, 1 minimum-gap floor, 2 step limit, 3 solver failure.
+        t_final: (B,) s, the time each lane's integration reached.
+        steps: (B,) solver steps of each lane.
+        mode: "vmap" or "map", the mode that ran; ``n_devices`` the devices it ran on.
+    """
+
+    field: str
+    path: tuple[str, ...]
+    values: np.ndarray
+    scene: Scene
+    solution: Solution
+    dimple_time: np.ndarray
+    h_inf: np.ndarray
+    final_force: np.ndarray
+    status: np.ndarray
+    t_final: np.ndarray
+    steps: np.ndarray
+    mode: str
+    n_devices: int
+
+    def __len__(self) -> int:
+        return int(self.values.size)
+
+    @property
+    def finished(self) -> np.ndarray:
+        """(B,) bool: the lanes that reached the last save time."""
+        return self.status == 0
+
+    @property
+    def messages(self) -> list[str]:
+        return [STATUS_MESSAGES[int(s)] if s == 0 else
+                f"{STATUS_MESSAGES[int(s)]} at t = {float(t):.6g} s"
+                for s, t in zip(self.status, self.t_final)]
+
+    def lane(self, i: int) -> Solution:
+        """Lane ``i`` as an ordinary one-run ``Solution`` (numpy arrays)."""
+        return jax.tree.map(lambda x: np.asarray(x)[i], self.solution)
+
+    def value_column(self) -> tuple[str, np.ndarray]:
+        """(CSV name, values in the CSV's unit) of the swept parameter."""
+        name = self.path[-1]
+        unit, factor = _UNITS.get(name, ("", 1.0))
+        return (f"{name}_{unit}" if unit else name), self.values * factor
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The CSV's columns by name: the swept parameter, then ``CSV_COLUMNS``."""
+        name, vals = self.value_column()
+        return {
+            name: vals,
+            "dimple_time_s": self.dimple_time,
+            "h_inf_nm": self.h_inf * 1e9,
+            "final_force_N": self.final_force,
+            "status": self.status,
+            "t_final_s": self.t_final,
+            "steps": self.steps,
+        }
+
+    def write_csv(self, path) -> None:
+        """One row per lane; NaN where an observable does not exist (no dimple, ...).
+
+        Columns: the swept parameter (velocity in nm/s, gap in nm, others SI, e.g.
+        ``velocity_nm_per_s``), ``dimple_time_s, h_inf_nm, final_force_N, status,
+        t_final_s, steps``. Written to ``path + ".part"`` first, then renamed.
+        """
+        cols = self.columns()
+        path = os.fspath(path)
+        tmp = path + ".part"
+        with open(tmp, "w") as fh:
+            fh.write(",".join(cols) + "\n")
+            for i in range(len(self)):
+                cells = []
+                for name, col in cols.items():
+                    x = col[i]
+                    cells.append(str(int(x)) if name in ("status", "steps") else f"{x:.10g}")
+                fh.write(",".join(cells) + "\n")
+        os.replace(tmp, path)
+
+
+def _observables(sol: Solution, velocities: np.ndarray):
+    from ._observables import dimple_time, long_time_gap
+
+    host = jax.tree.map(np.asarray, sol)
+    lanes = host.status.shape[0]
+    dimple = np.full(lanes, np.nan)
+    h_inf = np.full(lanes, np.nan)
+    force = np.full(lanes, np.nan)
+    for i in range(lanes):
+        one = jax.tree.map(lambda x: x[i], host)
+        td = dimple_time(one)
+        dimple[i] = np.nan if td is None else td
+        hi = long_time_gap(one, float(velocities[i]))
+        h_inf[i] = np.nan if hi is None else hi
+        valid = np.flatnonzero(one.valid)
+        if valid.size:
+            force[i] = one.force[valid[-1]]
+    return host, dimple, h_inf, force
+
+
+# --------------------------------------------------------------------------- sweep
+
+
+def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
+          grid: RadialGrid | None = None, options: SolverOptions = SolverOptions(),
+          mode: str = "auto", devices=None) -> SweepResult:
+    """Run ``scene`` with ``field`` replaced by each of ``values`` (SI), compiled once.
+
+    Args:
+        scene: the base scene; every parameter but the swept one is shared by the lanes.
+        ts: save times (s), shared by every lane.
+        values: the swept values, SI units (m/s for velocity, Pa, Pa s, N/m, m).
+        field: "velocity", "young_modulus", "solid_viscosity", "stiffness",
+            "initial_gap", ... or a dotted path ("drive.velocity"); see ``resolve_field``.
+        grid: the radial grid; None gives ``sweep_grid(scene, ts[-1])``, whose core covers
+            the largest lane's travel (it equals the default grid for most sweeps).
+        options: solver options (static: the same for every lane).
+        mode: "vmap" (lanes batched in lockstep), "map" (lanes one after another inside
+            one compiled ``lax.map``) or "auto".
+        devices: devices to shard the lanes over (default ``jax.devices()``); one device
+            runs unsharded.
+
+    ``mode="auto"`` is "map" on CPU and "vmap" on GPU/TPU. Measured on this project's
+    2-core CPU (``benchmarks/bench_sweep.py``, paper scene, 0-60 s, 121 save times; see
+    ``benchmarks/results/sweep.json``), ``lax.map`` beat ``vmap``:
+
+    TABLE_PLACEHOLDER
+
+    (medians, compile excluded; velocities log-spaced 50-400 nm/s). Why: the lanes take
+    different numbers of steps (90-110 here) and a vmapped adaptive loop runs in lockstep
+    until its slowest lane ends, with every lane paying for every rejected step of any
+    lane; on a CPU the batched dense LU and Jacobian of each step cost the same per lane
+    as unbatched ones (LAPACK runs lane by lane), so batching saves only the small
+    per-iteration overhead and loses the lockstep waste. ``map`` runs each lane's own
+    step sequence, and also differs from a one-at-a-time ``simulate`` only in being one
+    compiled program (no per-call dispatch). On an accelerator a batched step costs about
+    one lane's, so there the lockstep waste is the cheaper side: "auto" picks "vmap"
+    there (not measured here; this project's CPU box has no GPU).
+
+    Returns:
+        a ``SweepResult``; ``result.solution`` is the batched ``Solution``.
+    """
+    require_x64()
+    if mode not in SWEEP_MODES:
+        raise ValueError(f"sweep mode must be one of {SWEEP_MODES}, got {mode!r}")
+    if not isinstance(scene, Scene):
+        raise SceneError(f"sweep needs a Scene, got {type(scene).__name__}")
+    path = resolve_field(scene, field)
+    vals = _check_values(values, field, path)
+    ts = _check_times(ts)
+    get = _getter(path)
+    batched = eqx.tree_at(get, scene, jnp.asarray(vals))
+    if grid is None:
+        grid = sweep_grid(batched, float(np.asarray(ts)[-1]))
+    devices = list(jax.devices() if devices is None else devices)
+    if not devices:
+        raise ValueError("sweep: devices must name at least one device")
+    if mode == "auto":
+        mode = "map" if devices[0].platform == "cpu" else "vmap"
+
+    lanes = vals.size
+    n_dev = min(len(devices), lanes)
+    if n_dev > 1:
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        mesh = Mesh(np.asarray(devices[:n_dev]), ("lanes",))
+        padded = np.concatenate([vals, np.repeat(vals[-1:], (-lanes) % n_dev)])
+        lane_values = jax.device_put(padded, NamedSharding(mesh, PartitionSpec("lanes")))
+        sol = _sweep_compiled(scene, ts, lane_values, path=path, grid=grid, options=options,
+                              mode=mode, mesh=mesh)
+        sol = jax.tree.map(lambda x: x[:lanes], sol)
+    else:
+        with jax.default_device(devices[0]):
+            sol = _sweep_compiled(scene, ts, jnp.asarray(vals), path=path, grid=grid,
+                                  options=options, mode=mode, mesh=None)
+    sol = jax.block_until_ready(sol)
+    velocities = np.broadcast_to(np.asarray(batched.drive.velocity, dtype=np.float64), (lanes,))
+    host, dimple, h_inf, force = _observables(sol, velocities)
+    return SweepResult(
+        field=field, path=path, values=vals, scene=batched, solution=sol,
+        dimple_time=dimple, h_inf=h_inf, final_force=force,
+        status=host.status.astype(np.int64), t_final=host.t_final.astype(np.float64),
+        steps=host.num_steps.astype(np.int64), mode=mode, n_devices=n_dev,
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("path", "grid", "options", "mode", "mesh"))
+def _sweep_compiled(scene, ts, values, *, path, grid, options, mode, mesh):
+    """All lanes in one program. Static: the field path, grid, options, mode, mesh.
+
+    With a mesh of D devices the B lanes (B a multiple of D, sharded in contiguous blocks)
+    are reshaped to (D, B / D) with the device axis sharded; the device axis is vmapped
+    (the partitioner gives each device its own block: no gathers, only the loops'
+    scalar predicates are all-reduced) and each block runs by ``mode`` inside it.
+    """
+    get = _getter(path)
+
+    def one(value):
+        return _simulate(eqx.tree_at(get, scene, value), ts, grid, options)
+
+    def lanes(block):
+        if mode == "vmap":
+            return jax.vmap(one)(block)
+        return jax.lax.map(one, block)
+
+    if mesh is None:
+        return lanes(values)
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    n_dev = mesh.devices.size
+    blocks = jnp.reshape(values, (n_dev, -1))
+    blocks = jax.lax.with_sharding_constraint(blocks, NamedSharding(mesh, PartitionSpec("lanes")))
+    out = jax.vmap(lanes)(blocks)
+    return jax.tree.map(lambda x: jnp.reshape(x, (-1,) + x.shape[2:]), out)
