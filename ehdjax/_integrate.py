@@ -21,7 +21,7 @@ import optimistix as optx
 from ._config import require_x64
 from ._grid import RadialGrid, make_grid
 from ._rosenbrock import Rodas5P, Rodas5PHermite
-from ._scales import Scales
+from ._scales import Groups, Scales
 from ._scene import Scene, SceneError
 from ._solids import MotorTravel, Spring
 
@@ -179,12 +179,14 @@ def _check_times(ts):
 def build_dynamics(scene: Scene, grid: RadialGrid):
     """The nondimensional dynamics of ``scene`` on ``grid``, and the scales used."""
     scales = Scales.of(scene)
+    groups = Groups.of(scene, scales)
     drive = scene.drive
     t_stop = None if drive.motor_stop is None else drive.motor_stop / scales.time
     spring = Spring(
-        sigma=scales.force / (drive.stiffness * scales.gap), motor=MotorTravel(t_stop)
+        sigma=scales.force / (drive.stiffness * scales.gap), motor=MotorTravel(t_stop),
+        x00=groups.initial_gap, v=groups.velocity,
     )
-    return scene.solid.dynamics(scales, grid, spring), scales
+    return scene.solid.dynamics(scales, groups, grid, spring), scales
 
 
 def _solver_for(dyn, options: SolverOptions):
@@ -193,7 +195,7 @@ def _solver_for(dyn, options: SolverOptions):
     mass = dyn.mass_matrix()
     if options.method == "rodas5p":
         if dyn.algebraic:
-            solver = Rodas5P(mass=mass)
+            solver = Rodas5P(mass=mass, stage_solver=dyn.stage_solver)
         else:
             solver = Rodas5PHermite(mass=mass, mass_inverse=jnp.linalg.inv(mass))
         return solver, (lambda t, y, args: dyn.implicit_rhs(t, y)), dyn.algebraic
@@ -230,7 +232,7 @@ def _simulate(scene: Scene, ts, grid: RadialGrid, options: SolverOptions) -> Sol
         rtol=options.rtol, atol=options.atol, pcoeff=options.pcoeff,
         icoeff=options.icoeff, jump_ts=jump_ts,
         # Rodas5P's dense output is linear: make every save time a step end.
-        step_ts=ts_hat if saves_at_steps else None,
+        step_ts=jax.lax.stop_gradient(ts_hat) if saves_at_steps else None,
     )
     adjoint = (diffrax.ForwardMode() if options.adjoint == "forward"
                else diffrax.RecursiveCheckpointAdjoint())

@@ -149,12 +149,15 @@ def _g_eval(coef, s):
     s = jnp.clip(s, 0.0, S_CUT)
     idx = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, panels - 1)
     t = 2.0 * (s - idx) - 1.0
-    c = coef[idx]  # (..., _CHEB)
+    # One scalar take per coefficient from the flat table: 6x faster on CPU than
+    # gathering rows coef[idx] and slicing them.
+    flat = jnp.ravel(coef)
+    base = idx * _CHEB
     b1 = jnp.zeros_like(s)
     b2 = jnp.zeros_like(s)
     for j in range(_CHEB - 1, 0, -1):
-        b1, b2 = 2.0 * t * b1 - b2 + c[..., j], b1
-    return t * b1 - b2 + c[..., 0]
+        b1, b2 = 2.0 * t * b1 - b2 + jnp.take(flat, base + j), b1
+    return t * b1 - b2 + jnp.take(flat, base)
 
 
 def correction_kernel_g(s, nu):
@@ -207,13 +210,17 @@ def _gamma(r, xi, thickness, coef):
     p4 = 4.0 * r * xi
     rho_c = jnp.clip(S_CUT * thickness, d, s_sum)
     sig = jnp.clip((rho_c - d) * (rho_c + d) / p4, 0.0, 1.0)  # sin^2(theta_c / 2)
+    # The whole ring inside (theta_c = pi): exactly, or the rounding of sig just below 1
+    # leaves a sliver of angle ~1e-8 (sqrt of the rounding) to the far formula.
+    sig = jnp.where(S_CUT * thickness >= s_sum, 1.0, sig)
     sin_c, cos_c = _safe_sqrt(sig), _safe_sqrt(1.0 - sig)
     theta_c = 2.0 * jnp.arctan2(sin_c, cos_c)
     u2, wu = _theta_rule()
     theta = theta_c[..., None] * u2
     rho = jnp.sqrt(d[..., None] ** 2 + p4[..., None] * jnp.sin(0.5 * theta) ** 2)
-    near = jnp.sum(
-        (theta_c[..., None] * wu) * _g_eval(coef, rho / thickness), axis=-1)
+    # A matrix-vector product, not jnp.sum: a reduction fused onto the table lookups
+    # runs ~8x slower on CPU (XLA 0.10).
+    near = theta_c * (_g_eval(coef, rho / thickness) @ jnp.asarray(wu))
     far = (2.0 / s_sum) * cos_c * _carlson_rf(sig, (rho_c / s_sum) ** 2, jnp.ones_like(sig))
     return 0.5 * xi * (near / thickness - far)
 
@@ -270,14 +277,21 @@ def _element_points(data, kind, near_left):
 
 
 def _row(data, grid, gamma_of_xi, kind, near_left):
+    """Row of dM for one node: hat integrals of Gamma, plus the matched outer tail."""
     xi, w_left, w_right = _element_points(data, kind, near_left)
-    gam = gamma_of_xi(xi)
+    points = jnp.ravel(xi)
+    matched = grid.far_field == "matched"
+    if matched:
+        points = jnp.concatenate([points, jnp.asarray(data["xi_tail"])])
+    # Gamma is evaluated once; the barrier stops XLA from fusing (so duplicating) it
+    # into each of its consumers below, which doubled the compile and run time.
+    gam = jax.lax.optimization_barrier(gamma_of_xi(points))
+    g_el = jnp.reshape(gam[: xi.size], xi.shape)
     row = jnp.zeros((grid.n,))
-    row = row.at[:-1].add(jnp.sum(w_left * gam, axis=1))
-    row = row.at[1:].add(jnp.sum(w_right * gam, axis=1))
-    if grid.far_field == "matched":
-        tail = jnp.sum(jnp.asarray(data["w_tail"]) * gamma_of_xi(jnp.asarray(data["xi_tail"])))
-        row = row.at[-1].add(tail)
+    row = row.at[:-1].add(jnp.sum(w_left * g_el, axis=1))
+    row = row.at[1:].add(jnp.sum(w_right * g_el, axis=1))
+    if matched:
+        row = row.at[-1].add(jnp.dot(jnp.asarray(data["w_tail"]), gam[xi.size:]))
     return row[: grid.n_free]
 
 
@@ -297,28 +311,37 @@ def layer_correction_matrix(grid: RadialGrid, thickness, nu, rows=None):
     rows = tuple(range(grid.n)) if rows is None else tuple(int(i) for i in rows)
     r = data["r"]
 
-    out = {}
     axis_rows = [i for i in rows if r[i] == 0.0]
     other = np.array([i for i in rows if r[i] != 0.0], dtype=np.int64)
-    for i in axis_rows:
-        out[i] = _row(data, grid, lambda xi: _gamma_axis(xi, thickness, coef),
-                      jnp.asarray(np.full(grid.n - 1, 2, np.int32)),
-                      jnp.asarray(data["near_left"][i]))
+    blocks = []
+    for i in axis_rows:  # r = 0: Gamma is smooth in xi, plain Gauss rules (kind 2)
+        blocks.append(_row(data, grid, lambda xi: _gamma_axis(xi, thickness, coef),
+                           jnp.full((grid.n - 1,), 2, jnp.int32),
+                           jnp.asarray(data["near_left"][i]))[None])
     if other.size:
-        kinds = jnp.asarray(data["kind"][other])
-        lefts = jnp.asarray(data["near_left"][other])
-        radii = jnp.asarray(r[other])
-
-        @jax.checkpoint
         def one(args):
             ri, kind, near_left = args
             return _row(data, grid, lambda xi: _gamma(ri, xi, thickness, coef),
                         kind, near_left)
 
-        block = jax.lax.map(one, (radii, kinds, lefts), batch_size=_ROW_BATCH)
-        for n, i in enumerate(other):
-            out[int(i)] = block[n]
-    return jnp.stack([out[i] for i in rows])
+        # Rows in batches of _ROW_BATCH (vectorised), batches in sequence (lax.map):
+        # memory stays at one batch; the row count is padded to a whole number of
+        # batches so the body is compiled once. Checkpointed: reverse mode recomputes a
+        # batch instead of storing every batch's intermediates.
+        n_pad = (-other.size) % _ROW_BATCH
+        pad = np.concatenate([other, np.full(n_pad, other[-1])])
+        args = (jnp.asarray(r[pad]), jnp.asarray(data["kind"][pad]),
+                jnp.asarray(data["near_left"][pad]))
+        args = jax.tree_util.tree_map(
+            lambda x: jnp.reshape(x, (-1, _ROW_BATCH) + x.shape[1:]), args)
+        block = jax.lax.map(jax.checkpoint(jax.vmap(one)), args)
+        blocks.append(jnp.reshape(block, (-1, grid.n_free))[: other.size])
+    order = np.argsort(np.array(axis_rows + list(other), dtype=np.int64), kind="stable")
+    requested = np.array(axis_rows + list(other))[order]
+    merged = jnp.concatenate(blocks, axis=0)[order]
+    # Back to the caller's order of ``rows`` (which may be unsorted or repeat).
+    where = np.searchsorted(requested, np.array(rows))
+    return merged[where]
 
 
 # --------------------------------------------------------------------------- model

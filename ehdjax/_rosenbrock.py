@@ -68,10 +68,24 @@ _M_SOL = (*_A[-1], 0.0)
 _M_ERR = (*_A[-1], 1.0)
 
 
+def dense_stage_solver(mass, f, t, y, c):
+    """Solve with ``W = M/c - df/dy`` by one dense LU (the generic choice)."""
+    jac = jax.jacfwd(lambda yy: f(t, yy))(y)
+    lu = jax.scipy.linalg.lu_factor(mass / c - jac)
+    return lambda rhs: jax.scipy.linalg.lu_solve(lu, rhs)
+
+
 class _AbstractRodas5P(diffrax.AbstractAdaptiveSolver):
-    """Rodas5P for ``M dy/dt = f(t, y)``: the ``ODETerm`` gives f, ``mass`` gives M."""
+    """Rodas5P for ``M dy/dt = f(t, y)``: the ``ODETerm`` gives f, ``mass`` gives M.
+
+    ``_stage_solve(mass, f, t, y, c)`` returns a function solving ``(M/c - J) x = b``
+    with J = df/dy at (t, y): one dense LU, or a model's own structured solve.
+    """
 
     mass: eqx.AbstractVar[jax.Array]  # (n, n)
+
+    @abc.abstractmethod
+    def _stage_solve(self, mass, f, t, y, c): ...
     term_structure: ClassVar = diffrax.AbstractTerm
 
     def order(self, terms):
@@ -98,10 +112,9 @@ class _AbstractRodas5P(diffrax.AbstractAdaptiveSolver):
             return terms.vf(t, y, args)
 
         f0 = f(t0, y0)
-        jac = jax.jacfwd(lambda y: f(t0, y))(y0)
         f_t = jax.jacfwd(lambda t: f(t, y0))(t0)
         mass = self.mass.astype(dtype)
-        lu = jax.scipy.linalg.lu_factor(mass / (h * _GAMMA[0]) - jac)
+        solve = self._stage_solve(mass, f, t0, y0, h * _GAMMA[0])
         stages = []
         for i in range(len(_ALPHA)):
             if i == 0:
@@ -111,7 +124,7 @@ class _AbstractRodas5P(diffrax.AbstractAdaptiveSolver):
                 rhs = (f(t0 + _ALPHA[i] * h, y_i)
                        + mass @ sum((c / h) * u for c, u in zip(_C[i - 1], stages))
                        + (_GAMMA[i] * h) * f_t)
-            stages.append(jax.scipy.linalg.lu_solve(lu, rhs))
+            stages.append(solve(rhs))
         y1 = y0 + sum(m * u for m, u in zip(_M_SOL, stages) if m != 0.0)
         y_err = stages[-1]  # = sum (m - m^) u with m^ - m = e_8
         dense_info = self._dense_info(f, t1, y0, y1, f0, h)
@@ -127,7 +140,11 @@ class Rodas5P(_AbstractRodas5P):
     """
 
     mass: jax.Array
+    stage_solver: object = dense_stage_solver  # (mass, f, t, y, c) -> solve
     interpolation_cls: ClassVar = diffrax.LocalLinearInterpolation
+
+    def _stage_solve(self, mass, f, t, y, c):
+        return self.stage_solver(mass, f, t, y, c)
 
     def _dense_info(self, f, t1, y0, y1, f0, h):
         return dict(y0=y0, y1=y1)
@@ -139,6 +156,9 @@ class Rodas5PHermite(_AbstractRodas5P):
     mass: jax.Array
     mass_inverse: jax.Array
     interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
+
+    def _stage_solve(self, mass, f, t, y, c):
+        return dense_stage_solver(mass, f, t, y, c)
 
     def _dense_info(self, f, t1, y0, y1, f0, h):
         k = jnp.stack([self.mass_inverse @ f0, self.mass_inverse @ f(t1, y1)]) * h

@@ -7,14 +7,13 @@ the state its physics needs:
 - ``Rigid``: one scalar, the central gap x0 (Reynolds' theory, no grid, no matrix).
 - ``HalfSpace`` (elastic): the pressure at the grid nodes. With the film compliance
   ``C = lam M`` (M the influence matrix) and spring compliance ``sigma``,
-  ``h = 1 - d(t) + r^2 + B p`` with ``B = C + sigma 1 a^T`` a constant matrix, so
-  ``dp/dt = B^{-1} (A(h) p + V(t))``: B is inverted once per solve, never per step.
-- ``KelvinVoigt``: the deflection w at the nodes and x0 (``w + tau dw/dt = C p``). The
-  pressure is then algebraic: it solves ``(A(h) - C/tau) p - dx0/dt = -w/tau`` together with
-  the spring law ``a . p = F(x0, t)``, one dense (N+1) solve per evaluation.
+  ``h = x00 - v d(t) + g r^2 + B p`` with ``B = C + sigma 1 a^T`` a constant matrix, so
+  ``B dp/dt = A(h) p + v V(t)``: an ODE with a constant mass matrix.
+- ``KelvinVoigt``: the pressure and the deflection w (``w + tau dw/dt = C p``), a
+  differential-algebraic system (see ``ViscoelasticDynamics``).
 
-Units inside: see ``_scales``. Here ``d(t) = min(t, t_stop)`` is the motor travel and
-``V(t) = d'(t)``.
+Each system is ``M dy/dt = f(t, y)`` with M constant per solve. Units inside: see
+``_scales``; ``d(t) = min(t, t_stop)`` is the motor travel and ``V(t) = d'(t)``.
 """
 
 from __future__ import annotations
@@ -29,6 +28,7 @@ import numpy as np
 
 from . import _lubrication as lub
 from ._grid import RadialGrid
+from ._scales import Groups
 
 
 class Fields(eqx.Module):
@@ -54,16 +54,24 @@ class MotorTravel(eqx.Module):
 
 
 class Spring(eqx.Module):
-    """``x0 = 1 - d(t) + sigma F`` with ``sigma = P L^2 / (k H)`` (nondimensional)."""
+    """``x0 = x00 - v d(t) + sigma F`` with ``sigma = P L^2 / (k H)`` (nondimensional).
+
+    ``x00`` and ``v`` are the initial gap and motor velocity groups (1 in value).
+    """
 
     sigma: jax.Array
     motor: MotorTravel
+    x00: jax.Array
+    v: jax.Array
 
     def x0(self, t, force):
-        return 1.0 - self.motor.travel(t) + self.sigma * force
+        return self.x00 - self.v * self.motor.travel(t) + self.sigma * force
 
     def force(self, t, x0):
-        return (x0 - 1.0 + self.motor.travel(t)) / self.sigma
+        return (x0 - self.x00 + self.v * self.motor.travel(t)) / self.sigma
+
+    def drive_velocity(self, t):
+        return self.v * self.motor.velocity(t)
 
 
 class AbstractDynamics(eqx.Module):
@@ -94,10 +102,10 @@ class AbstractDynamics(eqx.Module):
 
 
 class AbstractSolid(eqx.Module):
-    """A film model. ``dynamics(scales, grid, spring)`` builds the coupled ODE."""
+    """A film model. ``dynamics(scales, groups, grid, spring)`` builds the coupled system."""
 
     @abc.abstractmethod
-    def dynamics(self, scales, grid: RadialGrid, spring: Spring) -> AbstractDynamics: ...
+    def dynamics(self, scales, groups, grid: RadialGrid, spring: Spring) -> AbstractDynamics: ...
 
 
 class AbstractElastic(AbstractSolid):
@@ -110,8 +118,9 @@ class AbstractElastic(AbstractSolid):
     def compliance(self, scales, grid: RadialGrid) -> jax.Array:
         """Nondimensional compliance matrix C, shape (N, N_free): w = C @ p_free."""
 
-    def dynamics(self, scales, grid, spring):
-        return ElasticDynamics.build(grid, spring, self.compliance(scales, grid))
+    def dynamics(self, scales, groups, grid, spring):
+        return ElasticDynamics(grid=grid, spring=spring, groups=groups,
+                               compliance=self.compliance(scales, grid))
 
 
 # --------------------------------------------------------------------------- models
@@ -120,8 +129,8 @@ class AbstractElastic(AbstractSolid):
 class Rigid(AbstractSolid):
     """Rigid surfaces: Reynolds' ``F = 6 pi eta R^2 (-dx0/dt) / x0`` with the spring law."""
 
-    def dynamics(self, scales, grid, spring):
-        return RigidDynamics(grid=grid, spring=spring)
+    def dynamics(self, scales, groups, grid, spring):
+        return RigidDynamics(grid=grid, spring=spring, groups=groups)
 
 
 class HalfSpace(AbstractElastic):
@@ -173,10 +182,11 @@ class KelvinVoigt(AbstractSolid):
     def poisson_ratio(self):
         return self.elastic.poisson_ratio
 
-    def dynamics(self, scales, grid, spring):
+    def dynamics(self, scales, groups, grid, spring):
         tau = self.solid_viscosity / (self.elastic.young_modulus * scales.time)
         return ViscoelasticDynamics(
-            grid=grid, spring=spring, compliance=self.elastic.compliance(scales, grid), tau=tau
+            grid=grid, spring=spring, groups=groups,
+            compliance=self.elastic.compliance(scales, grid), tau=tau,
         )
 
 
@@ -212,10 +222,11 @@ class RigidDynamics(AbstractDynamics):
 
     grid: RadialGrid = eqx.field(static=True)
     spring: Spring
+    groups: Groups
     algebraic: ClassVar[bool] = False
 
     def initial_state(self):
-        return jnp.ones((1,))
+        return jnp.reshape(self.spring.x00, (1,))
 
     def mass_matrix(self):
         return jnp.eye(1)
@@ -223,22 +234,27 @@ class RigidDynamics(AbstractDynamics):
     def implicit_rhs(self, t, y):
         x0 = y[0]
         force = self.spring.force(t, x0)
-        # F = (pi/8) (-dx0/dt) / x0 in solver units.
-        return jnp.reshape(-(8.0 / jnp.pi) * force * x0, (1,))
+        # F = c (-dx0/dt) / x0, c = pi/8 in value (Groups.rigid_drag).
+        return jnp.reshape(-force * x0 / self.groups.rigid_drag, (1,))
 
     def fields(self, t, y):
         x0 = y[0]
-        h = x0 + jnp.asarray(self.grid.r) ** 2
+        h = x0 + self.groups.geometry * jnp.asarray(self.grid.r) ** 2
         v = -self.implicit_rhs(t, y)[0]
-        return Fields(h=h, p=v / (8.0 * h**2), w=jnp.zeros_like(h), x0=x0,
-                      force=self.spring.force(t, x0))
+        return Fields(h=h, p=self.groups.rigid_pressure * v / h**2, w=jnp.zeros_like(h),
+                      x0=x0, force=self.spring.force(t, x0))
 
 
-def _spring_gap(grid, spring, t, p, w):
-    """``h = x0 + r^2 + w`` with ``x0 = 1 - d(t) + sigma a . p``; also x0 and F."""
+def _spring_gap(grid, spring, groups, t, p, w):
+    """``h = x0 + g r^2 + w`` with ``x0 = x00 - v d(t) + sigma a . p``; also x0 and F."""
     force = jnp.dot(jnp.asarray(force_weights(grid)), p)
     x0 = spring.x0(t, force)
-    return x0 + jnp.asarray(grid.r) ** 2 + w, x0, force
+    return x0 + groups.geometry * jnp.asarray(grid.r) ** 2 + w, x0, force
+
+
+def _volume_rate(grid, groups, h, p):
+    """kappa times the Reynolds operator at the free nodes."""
+    return groups.reynolds * lub.gap_rate(grid, h, _full(grid, p), groups.geometry)
 
 
 class ElasticDynamics(AbstractDynamics):
@@ -251,12 +267,9 @@ class ElasticDynamics(AbstractDynamics):
 
     grid: RadialGrid = eqx.field(static=True)
     spring: Spring
+    groups: Groups
     compliance: jax.Array  # (N, N_free)
     algebraic: ClassVar[bool] = False
-
-    @staticmethod
-    def build(grid, spring, compliance):
-        return ElasticDynamics(grid=grid, spring=spring, compliance=compliance)
 
     def initial_state(self):
         return jnp.zeros((self.grid.n_free,))
@@ -267,13 +280,12 @@ class ElasticDynamics(AbstractDynamics):
         return self.compliance[:m] + self.spring.sigma * jnp.outer(jnp.ones(m), a)
 
     def implicit_rhs(self, t, p):
-        h, _, _ = _spring_gap(self.grid, self.spring, t, p, self.compliance @ p)
-        dhdt = lub.gap_rate(self.grid, h, _full(self.grid, p))
-        return dhdt + self.spring.motor.velocity(t)
+        h, _, _ = _spring_gap(self.grid, self.spring, self.groups, t, p, self.compliance @ p)
+        return _volume_rate(self.grid, self.groups, h, p) + self.spring.drive_velocity(t)
 
     def fields(self, t, p):
         w = self.compliance @ p
-        h, x0, force = _spring_gap(self.grid, self.spring, t, p, w)
+        h, x0, force = _spring_gap(self.grid, self.spring, self.groups, t, p, w)
         return Fields(h=h, p=_full(self.grid, p), w=w, x0=x0, force=force)
 
 
@@ -290,6 +302,7 @@ class ViscoelasticDynamics(AbstractDynamics):
 
     grid: RadialGrid = eqx.field(static=True)
     spring: Spring
+    groups: Groups
     compliance: jax.Array  # (N, N_free)
     tau: jax.Array
     algebraic: ClassVar[bool] = True
@@ -309,12 +322,46 @@ class ViscoelasticDynamics(AbstractDynamics):
     def implicit_rhs(self, t, y):
         m = self.grid.n_free
         p, w = y[:m], y[m:]
-        h, _, _ = _spring_gap(self.grid, self.spring, t, p, w)
-        volume = lub.gap_rate(self.grid, h, _full(self.grid, p)) + self.spring.motor.velocity(t)
+        h, _, _ = _spring_gap(self.grid, self.spring, self.groups, t, p, w)
+        volume = _volume_rate(self.grid, self.groups, h, p) + self.spring.drive_velocity(t)
         return jnp.concatenate([volume, self.compliance @ p - w])
 
     def fields(self, t, y):
         m = self.grid.n_free
         p, w = y[:m], y[m:]
-        h, x0, force = _spring_gap(self.grid, self.spring, t, p, w)
+        h, x0, force = _spring_gap(self.grid, self.spring, self.groups, t, p, w)
         return Fields(h=h, p=_full(self.grid, p), w=w, x0=x0, force=force)
+
+    def stage_solver(self, mass, f, t, y, c):
+        """Solve ``(M/c - J) [u; v] = [r1; r2]`` through the Schur complement of the
+        diagonal film block: one (N_free x N_free) LU instead of one of twice the size.
+
+        With D = d(gap rate)/dh (banded), beta = tau/c + 1 and E the free-node selector:
+        v = (r2 + C u)/beta and
+        S u = r1 - (E/c - D) r2 / beta,  S = sigma 1 a^T (1/c - ...) - A - sigma (D 1) a^T
+                                              + (E/c - D) C / beta.
+        """
+        del mass, f
+        grid, sigma = self.grid, self.spring.sigma
+        m = grid.n_free
+        p, w = y[:m], y[m:]
+        a = jnp.asarray(force_weights(grid))
+        h, _, _ = _spring_gap(grid, self.spring, self.groups, t, p, w)
+        kappa, g = self.groups.reynolds, self.groups.geometry
+        p_full = _full(grid, p)
+        d = kappa * jax.jacfwd(lambda hh: lub.gap_rate(grid, hh, p_full, g))(h)  # (m, n)
+        a_op = kappa * lub.operator_matrix(grid, h, g)  # (m, m)
+        beta = self.tau / c + 1.0
+        e_over_c = jnp.eye(m, grid.n) / c
+        w12 = e_over_c - d  # (m, n)
+        s = (sigma * jnp.outer(jnp.ones(m) / c - d @ jnp.ones(grid.n), a) - a_op
+             + (w12 @ self.compliance) / beta)
+        lu = jax.scipy.linalg.lu_factor(s)
+
+        def solve(rhs):
+            r1, r2 = rhs[:m], rhs[m:]
+            u = jax.scipy.linalg.lu_solve(lu, r1 - w12 @ r2 / beta)
+            v = (r2 + self.compliance @ u) / beta
+            return jnp.concatenate([u, v])
+
+        return solve
