@@ -203,14 +203,14 @@ def main(argv=None):
     grid = ehdjax.make_grid(n=N_NODES)
 
     # 1. Reference and cross-validation.
-    ref_opts = ehdjax.SolverOptions(rtol=1e-8, atol=1e-8, method="kvaerno5")
+    ref_opts = ehdjax.SolverOptions(rtol=1e-10, atol=1e-10, method="rodas5p", max_steps=100_000)
     t0 = time.perf_counter()
     ref_sol = run_ehdjax(scene, ts, grid, ref_opts)
     ref_time = time.perf_counter() - t0
     if not ref_sol.finished:
         raise RuntimeError(f"reference run did not finish: {ref_sol.message}")
     ref = np.asarray(ref_sol.h_center)
-    print(f"\nreference: ehdjax kvaerno5 rtol=atol=1e-8, {int(ref_sol.num_steps)} steps, "
+    print(f"\nreference: ehdjax rodas5p rtol=atol=1e-10, {int(ref_sol.num_steps)} steps, "
           f"{ref_time:.1f} s incl. compile; h(0, {T_END_S:g} s) = {ref[-1] * 1e9:.4f} nm")
     validation = []
     for method in ("BDF", "Radau"):
@@ -230,12 +230,12 @@ def main(argv=None):
 
     # 2. Tolerance sweeps.
     if args.quick:
-        ehd_cfgs = [("kvaerno3", 1e-3), ("kvaerno3", 1e-5), ("kvaerno5", 1e-6)]
+        ehd_cfgs = [("rodas5p", 1e-4), ("rodas5p", 1e-5), ("kvaerno3", 1e-3)]
         sp_cfgs = [("BDF", 1e-5, 1.0), ("BDF", 1e-6, 1.0), ("Radau", 1e-5, 1.0)]
     else:
         # 1e-3 extends the brief's 1e-4..1e-7: ehdjax's error is far below its tolerance,
         # so without it the fastest ehdjax run that meets the target is not bracketed.
-        ehd_cfgs = [(m, tol) for m in ("kvaerno3", "kvaerno5")
+        ehd_cfgs = [(m, tol) for m in ("rodas5p", "kvaerno3", "kvaerno5")
                     for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)]
         sp_cfgs = [(m, tol, fac) for m in ("BDF", "Radau")
                    for tol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8) for fac in (1.0, 1e-3)]
@@ -308,7 +308,7 @@ def main(argv=None):
                    poisson_ratio=0.5, t_end_s=T_END_S, dt_save_s=DT_SAVE_S,
                    grid=f"ehdjax.make_grid(n={N_NODES})"),
         error_definition="max over save times of |h(0,t) - h_ref(0,t)| in nm",
-        reference=dict(method="kvaerno5", rtol=1e-8, atol=1e-8, steps=int(ref_sol.num_steps),
+        reference=dict(method="rodas5p", rtol=1e-10, atol=1e-10, steps=int(ref_sol.num_steps),
                        time_incl_compile_s=ref_time, h0_end_nm=float(ref[-1] * 1e9)),
         validation=validation, target_nm=TARGET_NM, rows=rows,
         headline=headline,

@@ -48,8 +48,8 @@ class FitSettings:
         noise_nm: the measurement's noise if known (sets chi^2); None estimates it.
         grid_n: radial nodes of the solver grid.
         max_iterations: the fit stops there, marked not converged.
-        step_tolerance: converged when every step is below this (log units for E and
-            eta_s, i.e. relative; nm for h00) and the loss stopped falling.
+        step_tolerance: converged when the Gauss-Newton step of every parameter is
+            below this fraction of its standard error.
     """
 
     fit_young_modulus: bool = True
@@ -60,8 +60,8 @@ class FitSettings:
     noise_nm: float | None = None
     grid_n: int = 121
     max_iterations: int = 30
-    step_tolerance: float = 1e-5
-    rtol: float = 1e-5
+    step_tolerance: float = 0.01
+    rtol: float = 1e-6
 
     def __post_init__(self):
         for name in ("young_modulus_start", "solid_viscosity_start", "noise_nm"):
@@ -302,7 +302,12 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     iterations = 0
     t_iter = time.perf_counter()
     rejected_in_row = 0
+    dof = max(1, int(np.sum(np.asarray(batch.mask))) - int(theta.size))
     while iterations < settings.max_iterations:
+        if _gauss_newton_step_negligible(jac, res, loss, dof, settings.step_tolerance):
+            converged, reason = True, (f"Gauss-Newton step below {settings.step_tolerance:g} "
+                                       "of every standard error")
+            break
         iterations += 1
         grad = jac.T @ res
         step, opt_state = optimizer.update(grad, opt_state, theta, jacobian=jac, residuals=res)
@@ -317,31 +322,38 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
         accepted = math.isfinite(t_loss) and t_loss <= loss
         opt_state = adjust_damping(opt_state, accepted)
         if accepted:
-            small = float(jnp.max(jnp.abs(step))) < settings.step_tolerance
-            loss_drop = (loss - t_loss) / max(loss, 1e-300)
             theta, loss, res, jac = trial, t_loss, t_res, t_jac
             rejected_in_row = 0
             history.append(loss)
             say(_progress_line(iterations, loss, theta, layout))
-            if small and loss_drop < 1e-6:
-                converged, reason = True, "step and loss change below tolerance"
-                break
         else:
             rejected_in_row += 1
             why = "solver failed" if not math.isfinite(t_loss) else "loss rose"
             say(f"iter {iterations:3d}  step rejected ({why}); damping "
                 f"{float(opt_state.damping):.1e}")
             if rejected_in_row >= 8:
-                if float(jnp.max(jnp.abs(step))) < settings.step_tolerance * 10:
-                    converged, reason = True, "no further decrease possible (at the minimum)"
-                else:
-                    reason = "eight rejected steps in a row"
+                reason = ("eight rejected steps in a row: the loss is flatter than the "
+                          "solver's noise here; tighten the solver tolerance (rtol)")
                 break
     timing["iterations"] = time.perf_counter() - t_iter
 
     return _summarise(experiment, runs, settings, layout, names, theta, res, jac, batch,
                       fixed_log_e, fixed_log_eta, history, iterations, converged, reason,
                       time.perf_counter() - started, timing)
+
+
+def _gauss_newton_step_negligible(jac, res, loss, dof, fraction) -> bool:
+    """Converged when the undamped Gauss-Newton step is below ``fraction`` of every
+    parameter's standard error: iterating further cannot change the answer by a
+    meaningful amount (the criterion is in units of the data's own resolution)."""
+    j = np.asarray(jac)
+    jtj = j.T @ j
+    try:
+        step = -np.linalg.solve(jtj, j.T @ np.asarray(res))
+        se = np.sqrt(np.diag(np.linalg.inv(jtj)) * loss / dof)
+    except np.linalg.LinAlgError:
+        return False
+    return bool(np.all(np.isfinite(step)) and np.all(np.abs(step) <= fraction * se))
 
 
 def _progress_line(it, loss, theta, layout):
