@@ -156,7 +156,33 @@ def simulate(scene: Scene, ts, grid: RadialGrid | None = None,
     ts = _check_times(ts)
     if grid is None:
         grid = default_grid(scene)
-    return _simulate(scene, ts, grid, options)
+    sol = _simulate(scene, ts, grid, options)
+    if not isinstance(sol.p, jax.core.Tracer):
+        _warn_outside_validity(scene, sol)
+    return sol
+
+
+# The paper's small-strain bound for linear elasticity of the film.
+MAX_STRAIN = 5e-3
+
+
+class ValidityWarning(UserWarning):
+    """The run left the regime where the model (small strain) holds."""
+
+
+def _warn_outside_validity(scene: Scene, sol: Solution) -> None:
+    import warnings
+
+    modulus = getattr(scene.solid, "young_modulus", None)
+    if modulus is None or not np.any(np.asarray(sol.valid)):
+        return
+    strain = float(np.nanmax(np.asarray(sol.p)[np.asarray(sol.valid)])) / float(modulus)
+    if strain > MAX_STRAIN:
+        warnings.warn(
+            f"strain beyond linear elasticity: peak pressure / E = {100 * strain:.2g} % "
+            f"exceeds the small-strain bound of {100 * MAX_STRAIN:g} % assumed by the model",
+            ValidityWarning, stacklevel=3,
+        )
 
 
 def _check_times(ts):

@@ -11,11 +11,18 @@ and the others run on. New values of the same count never recompile.
 With several devices (``len(jax.devices()) > 1``) the lane axis is sharded over a 1-D
 ``jax.sharding.Mesh`` ("lanes"): the values are padded to a multiple of the device count
 (with copies of the last value, dropped again afterwards) and placed with
-``jax.device_put(values, NamedSharding(mesh, P("lanes")))``; the compiled program is
-partitioned by XLA so that each device integrates its own block of lanes (no gathers;
-the adaptive loops' scalar predicates are all-reduced, so the devices step in lockstep).
-``jax.shard_map`` is not used: lineax 0.1.1's linear solves fail its manual-sharding
-shape checks ("pytree does not match out_structure").
+``jax.device_put(values, NamedSharding(mesh, P("lanes")))``; each device then runs the
+same compiled sweep on its own shard (its block of lanes), dispatched asynchronously so
+the devices run at once, with no communication between them (each device runs its own
+adaptive loops). The per-device solutions are assembled into global arrays sharded the
+same way (``jax.make_array_from_single_device_arrays``).
+
+Why not one partitioned program: XLA's automatic partitioning of the vmapped solve
+(``jit`` of sharded inputs) compiles, but its adaptive loops synchronise the devices
+through all-reduced loop predicates, and with several CPU devices it deadlocked (16
+lanes on 2 devices); ``jax.shard_map`` and ``jax.pmap`` fail inside lineax/equinox
+(lineax 0.1.1: "pytree does not match out_structure" under manual sharding). The cost of
+the per-device route is one compile per device (each is cached).
 """
 
 from __future__ import annotations
@@ -364,19 +371,12 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
 
     lanes = vals.size
     n_dev = min(len(devices), lanes)
+    static = dict(path=path, grid=grid, options=options, mode=mode)
     if n_dev > 1:
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-        mesh = Mesh(np.asarray(devices[:n_dev]), ("lanes",))
-        padded = np.concatenate([vals, np.repeat(vals[-1:], (-lanes) % n_dev)])
-        lane_values = jax.device_put(padded, NamedSharding(mesh, PartitionSpec("lanes")))
-        sol = _sweep_compiled(scene, ts, lane_values, path=path, grid=grid, options=options,
-                              mode=mode, mesh=mesh)
-        sol = jax.tree.map(lambda x: x[:lanes], sol)
+        sol = _sharded(scene, ts, vals, devices[:n_dev], static)
     else:
         with jax.default_device(devices[0]):
-            sol = _sweep_compiled(scene, ts, jnp.asarray(vals), path=path, grid=grid,
-                                  options=options, mode=mode, mesh=None)
+            sol = _sweep_compiled(scene, ts, jnp.asarray(vals), **static)
     sol = jax.block_until_ready(sol)
     velocities = np.broadcast_to(np.asarray(batched.drive.velocity, dtype=np.float64), (lanes,))
     host, dimple, h_inf, force = _observables(sol, velocities)
@@ -388,31 +388,38 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
     )
 
 
-@functools.partial(jax.jit, static_argnames=("path", "grid", "options", "mode", "mesh"))
-def _sweep_compiled(scene, ts, values, *, path, grid, options, mode, mesh):
-    """All lanes in one program. Static: the field path, grid, options, mode, mesh.
+def _sharded(scene, ts, vals, devices, static) -> Solution:
+    """The lanes sharded over ``devices``: one shard per device, run concurrently."""
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    With a mesh of D devices the B lanes (B a multiple of D, sharded in contiguous blocks)
-    are reshaped to (D, B / D) with the device axis sharded; the device axis is vmapped
-    (the partitioner gives each device its own block: no gathers, only the loops'
-    scalar predicates are all-reduced) and each block runs by ``mode`` inside it.
-    """
+    lanes = vals.size
+    n_dev = len(devices)
+    mesh = Mesh(np.asarray(devices), ("lanes",))
+    sharding = NamedSharding(mesh, PartitionSpec("lanes"))
+    padded = np.concatenate([vals, np.repeat(vals[-1:], (-lanes) % n_dev)])
+    lane_values = jax.device_put(padded, sharding)
+    shards = {shard.device: shard.data for shard in lane_values.addressable_shards}
+    parts = []
+    for device in mesh.devices.flat:  # asynchronous dispatch: all devices run at once
+        local_scene, local_ts = jax.device_put((scene, ts), device)
+        parts.append(_sweep_compiled(local_scene, local_ts, shards[device], **static))
+
+    def assemble(*xs):
+        shape = (padded.size,) + xs[0].shape[1:]
+        return jax.make_array_from_single_device_arrays(shape, sharding, list(xs))
+
+    sol = jax.tree.map(assemble, *parts)
+    return jax.tree.map(lambda x: x[:lanes], sol)
+
+
+@functools.partial(jax.jit, static_argnames=("path", "grid", "options", "mode"))
+def _sweep_compiled(scene, ts, values, *, path, grid, options, mode):
+    """All lanes in one program (on one device). Static: field path, grid, options, mode."""
     get = _getter(path)
 
     def one(value):
         return _simulate(eqx.tree_at(get, scene, value), ts, grid, options)
 
-    def lanes(block):
-        if mode == "vmap":
-            return jax.vmap(one)(block)
-        return jax.lax.map(one, block)
-
-    if mesh is None:
-        return lanes(values)
-    from jax.sharding import NamedSharding, PartitionSpec
-
-    n_dev = mesh.devices.size
-    blocks = jnp.reshape(values, (n_dev, -1))
-    blocks = jax.lax.with_sharding_constraint(blocks, NamedSharding(mesh, PartitionSpec("lanes")))
-    out = jax.vmap(lanes)(blocks)
-    return jax.tree.map(lambda x: jnp.reshape(x, (-1,) + x.shape[2:]), out)
+    if mode == "vmap":
+        return jax.vmap(one)(values)
+    return jax.lax.map(one, values)

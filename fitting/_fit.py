@@ -186,56 +186,95 @@ class _Constants(NamedTuple):
                           float(experiment.stiffness_N_per_m), float(experiment.poisson_ratio))
 
 
+def _run_residuals(consts: _Constants, layout: _Layout, grid, options):
+    """``f(material, offset, run) -> (res_nm (P,), ok)`` for one padded run.
+
+    ``material`` = (log E, log eta_s); ``offset`` = this run's h00 offset in nm.
+    """
+
+    def f(material, offset, run):
+        log_e, log_eta = material[0], material[1]
+        v, h00, t_stop, times, idx, r, h, mask = run
+        elastic = ej.HalfSpace(jnp.exp(log_e), consts.poisson)
+        solid = ej.KelvinVoigt(elastic, jnp.exp(log_eta)) if layout.viscoelastic else elastic
+        scene = ej.Scene(
+            fluid=ej.Fluid(consts.viscosity),
+            sphere=ej.Sphere(consts.radius),
+            drive=ej.Drive(consts.stiffness, v, h00 + 1e-9 * offset, t_stop),
+            solid=solid,
+        )
+        sol = ej.simulate(scene, times, grid, options)
+        model = gap_at_points(sol, consts.radius, idx, r)
+        ok = sol.status == 0
+        return jnp.where(ok, (model - h) * 1e9 * mask, jnp.nan), ok
+
+    return f
+
+
 def make_residuals(consts: _Constants, layout: _Layout, grid, options) -> Callable:
     """``residuals(theta, batch, fixed_log_e, fixed_log_eta) -> (res_nm (R, P), ok (R,))``."""
+    f = _run_residuals(consts, layout, grid, options)
 
     def residuals(theta, batch: _Batch, fixed_log_e, fixed_log_eta):
         n_runs = batch.velocity.shape[0]
         log_e, log_eta, offsets = _unpack(theta, layout, fixed_log_e, fixed_log_eta, n_runs)
-        elastic = ej.HalfSpace(jnp.exp(log_e), consts.poisson)
-        solid = ej.KelvinVoigt(elastic, jnp.exp(log_eta)) if layout.viscoelastic else elastic
-
-        def one(args):
-            v, h00, t_stop, times, idx, r, h, mask, offset = args
-            scene = ej.Scene(
-                fluid=ej.Fluid(consts.viscosity),
-                sphere=ej.Sphere(consts.radius),
-                drive=ej.Drive(consts.stiffness, v, h00 + 1e-9 * offset, t_stop),
-                solid=solid,
-            )
-            sol = ej.simulate(scene, times, grid, options)
-            model = gap_at_points(sol, consts.radius, idx, r)
-            ok = sol.status == 0
-            res = jnp.where(ok, (model - h) * 1e9 * mask, jnp.nan)
-            return res, ok
-
-        return jax.lax.map(one, tuple(batch) + (offsets,))
+        material = jnp.stack([log_e, log_eta])
+        return jax.lax.map(lambda args: f(material, args[-1], args[:-1]),
+                           tuple(batch) + (offsets,))
 
     return residuals
 
 
 @functools.lru_cache(maxsize=16)
 def _evaluator(consts: _Constants, layout: _Layout, grid, options):
-    """Compiled ``theta -> (loss, residuals, Jacobian)``; one compile per configuration."""
-    residuals = make_residuals(consts, layout, grid, options)
+    """Compiled ``theta -> (loss, residuals, Jacobian)``; one compile per configuration.
+
+    Each run is differentiated only along the parameters it depends on (E, eta_s and
+    its own h00): forward mode costs a solve per tangent, so with R runs this is 3
+    tangents per run instead of 2 + R.
+    """
+    f = _run_residuals(consts, layout, grid, options)
+    n_material = int(layout.fit_e) + int(layout.fit_eta)
 
     @jax.jit
     def evaluate(theta, batch, fixed_log_e, fixed_log_eta):
-        def flat(th):
-            res, ok = residuals(th, batch, fixed_log_e, fixed_log_eta)
-            return res.reshape(-1), (res.reshape(-1), ok)
+        n_runs = batch.velocity.shape[0]
+        log_e, log_eta, offsets = _unpack(theta, layout, fixed_log_e, fixed_log_eta, n_runs)
+        free_material = theta[:n_material]
 
-        # One forward-mode pass gives the residuals and their Jacobian together.
-        jac, (r_flat, ok) = jax.jacfwd(flat, has_aux=True)(theta)
+        def material_of(free):
+            k = 0
+            le, leta = log_e, log_eta
+            if layout.fit_e:
+                le, k = free[0], 1
+            if layout.fit_eta:
+                leta = free[k]
+            return jnp.stack([le, leta])
+
+        def one(args):
+            run, offset = args[:-1], args[-1]
+
+            def g(free, off):
+                res, ok = f(material_of(free), off, run)
+                return res, (res, ok)
+
+            (j_mat, j_off), (res, ok) = jax.jacfwd(g, argnums=(0, 1), has_aux=True)(
+                free_material, offset)
+            return res, ok, j_mat, j_off
+
+        res, ok, j_mat, j_off = jax.lax.map(one, tuple(batch) + (offsets,))
+        # Assemble the full Jacobian: material columns, then one h00 column per free run.
+        onehot = np.zeros((n_runs, len(layout.free_gap_runs)))
+        for col, run_index in enumerate(layout.free_gap_runs):
+            onehot[run_index, col] = 1.0
+        j_gap = j_off[:, :, None] * jnp.asarray(onehot)[:, None, :]
+        jac = jnp.concatenate([j_mat, j_gap], axis=2).reshape(-1, theta.shape[0])
+        r_flat = res.reshape(-1)
         good = jnp.all(ok) & jnp.all(jnp.isfinite(r_flat)) & jnp.all(jnp.isfinite(jac))
         loss = jnp.where(good, jnp.sum(jnp.where(good, r_flat, 0.0) ** 2), jnp.inf)
         return loss, jnp.where(good, r_flat, 0.0), jnp.where(good, jac, 0.0)
 
     return evaluate
-
-
-def _flat(res, mask):
-    return res.reshape(-1), mask.reshape(-1)
 
 
 def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
