@@ -12,6 +12,7 @@ from ._grid import RadialGrid as RadialGrid
 from ._grid import make_grid as make_grid
 from ._integrate import Solution as Solution
 from ._integrate import SolverOptions as SolverOptions
+from ._integrate import MAX_STRAIN as MAX_STRAIN
 from ._integrate import ValidityWarning as ValidityWarning
 from ._integrate import default_grid as default_grid
 from ._integrate import simulate as simulate

@@ -181,11 +181,18 @@ def _safe_sqrt(x):
 
 def _carlson_rf(x, y, z):
     """Carlson's R_F(x, y, z) by duplication (x may be 0, y > 0, z > 0)."""
-    for k in range(_RF_ITERATIONS):
-        sx = _safe_sqrt(x) if k == 0 else jnp.sqrt(x)
+
+    def step(xyz, first=False):
+        x, y, z = xyz
+        sx = _safe_sqrt(x) if first else jnp.sqrt(x)
         sy, sz = jnp.sqrt(y), jnp.sqrt(z)
         lam = sx * sy + sy * sz + sz * sx
-        x, y, z = 0.25 * (x + lam), 0.25 * (y + lam), 0.25 * (z + lam)
+        return 0.25 * (x + lam), 0.25 * (y + lam), 0.25 * (z + lam)
+
+    # A loop, not unrolled: the unrolled form triples the compile time (more so under
+    # jax.grad), at no gain in run time.
+    xyz = step((x, y, z), first=True)
+    x, y, z = jax.lax.fori_loop(0, _RF_ITERATIONS - 1, lambda _, c: step(c), xyz)
     mu = (x + y + z) / 3.0
     dx, dy = 1.0 - x / mu, 1.0 - y / mu
     dz = -(dx + dy)

@@ -62,7 +62,7 @@ class Groups(eqx.Module):
         reynolds: kappa = H^2 P T / (12 eta L^2); Reynolds' coefficient.
         initial_gap: h00 / H.
         velocity: V T / H, the motor velocity.
-        rigid_drag: 6 pi eta R^2 H / (T P L^2); rigid ``F = c (-dx0/dt) / x0``.
+        rigid_drag: 6 pi eta R^2 / (T P L^2); rigid ``F = c (-dx0/dt) / x0``.
         rigid_pressure: 3 eta R / (T P H); rigid ``p = c (-dx0/dt) / h^2``.
     """
 
@@ -82,6 +82,6 @@ class Groups(eqx.Module):
             reynolds=s.gap**2 * s.pressure * s.time / (12.0 * eta * s.radius**2),
             initial_gap=scene.drive.initial_gap / s.gap,
             velocity=scene.drive.velocity * s.time / s.gap,
-            rigid_drag=6.0 * jnp.pi * eta * big_r**2 * s.gap / (s.time * s.force),
+            rigid_drag=6.0 * jnp.pi * eta * big_r**2 / (s.time * s.force),
             rigid_pressure=3.0 * eta * big_r / (s.time * s.pressure * s.gap),
         )

@@ -52,7 +52,7 @@ _DRIVE = {"velocity": "velocity", "stiffness": "stiffness", "initial_gap": "init
           "motor_stop": "motor_stop"}
 _OTHER = {"viscosity": ("fluid", "viscosity"), "fluid_viscosity": ("fluid", "viscosity"),
           "radius": ("sphere", "radius")}
-_SOLID = ("young_modulus", "poisson_ratio", "solid_viscosity")
+_SOLID = ("young_modulus", "poisson_ratio", "solid_viscosity", "thickness")
 
 # CSV column (unit suffix, factor from SI) of each parameter, by its last attribute name.
 _UNITS = {
@@ -65,6 +65,7 @@ _UNITS = {
     "viscosity": ("Pa_s", 1.0),
     "radius": ("m", 1.0),
     "poisson_ratio": ("", 1.0),
+    "thickness": ("um", 1e6),
 }
 
 #: CSV columns after the swept parameter's own.
@@ -78,7 +79,7 @@ def resolve_field(scene: Scene, field: str) -> tuple[str, ...]:
     """The attribute path of ``field`` in ``scene``, e.g. ``("drive", "velocity")``.
 
     ``field`` is a short name (velocity, stiffness, initial_gap, motor_stop, viscosity,
-    radius, young_modulus, poisson_ratio, solid_viscosity) or a dotted path into the
+    radius, young_modulus, poisson_ratio, solid_viscosity, thickness) or a dotted path into the
     scene ("drive.velocity", "solid.elastic.young_modulus"). ``young_modulus`` of a
     Kelvin-Voigt film is its elastic branch's. The path must end at a parameter the scene
     has (a motor that never stops has no ``motor_stop`` to sweep: that is structure).
@@ -99,7 +100,7 @@ def resolve_field(scene: Scene, field: str) -> tuple[str, ...]:
                          "or a dotted path such as 'drive.velocity'")
     node = scene
     for i, name in enumerate(path):
-        if not hasattr(node, name) or name.startswith("_"):
+        if name not in _field_names(node):
             where = ".".join(("scene",) + path[:i])
             raise SceneError(f"sweep field {field!r}: {where} ({type(node).__name__}) has no "
                              f"parameter {name!r}")
@@ -114,7 +115,7 @@ def resolve_field(scene: Scene, field: str) -> tuple[str, ...]:
 
 
 def _solid_path(scene: Scene, name: str) -> tuple[str, ...]:
-    from ._solids import AbstractElastic, KelvinVoigt
+    from ._solids import KelvinVoigt
 
     solid = scene.solid
     kind = type(solid).__name__
@@ -123,11 +124,18 @@ def _solid_path(scene: Scene, name: str) -> tuple[str, ...]:
             return ("solid", "solid_viscosity")
         raise SceneError(f"sweep field 'solid_viscosity': the scene's solid is {kind}, which has "
                          "no solid viscosity (use KelvinVoigt(HalfSpace(E, nu), eta_s))")
-    if isinstance(solid, KelvinVoigt):
-        return ("solid", "elastic", name)
-    if isinstance(solid, AbstractElastic):
-        return ("solid", name)
+    path = ("solid", "elastic") if isinstance(solid, KelvinVoigt) else ("solid",)
+    elastic = solid.elastic if isinstance(solid, KelvinVoigt) else solid
+    if name in _field_names(elastic):
+        return path + (name,)
     raise SceneError(f"sweep field {name!r}: the scene's solid is {kind}, which has no {name}")
+
+
+def _field_names(node) -> tuple[str, ...]:
+    """The pytree fields of a module (properties such as KelvinVoigt.young_modulus are not)."""
+    if not dataclasses.is_dataclass(node):
+        return ()
+    return tuple(f.name for f in dataclasses.fields(node))
 
 
 def _getter(path):
@@ -309,6 +317,15 @@ def _observables(sol: Solution, velocities: np.ndarray):
     return host, dimple, h_inf, force
 
 
+def _warn_validity(batched: Scene, host: Solution, lanes: int) -> None:
+    """``simulate``'s small-strain warning, once per lane that leaves the regime."""
+    from ._integrate import _warn_outside_validity
+
+    for i in range(lanes):
+        lane_scene = jax.tree.map(lambda x: x if np.ndim(x) == 0 else x[i], batched)
+        _warn_outside_validity(lane_scene, jax.tree.map(lambda x: x[i], host))
+
+
 # --------------------------------------------------------------------------- sweep
 
 
@@ -380,6 +397,7 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
     sol = jax.block_until_ready(sol)
     velocities = np.broadcast_to(np.asarray(batched.drive.velocity, dtype=np.float64), (lanes,))
     host, dimple, h_inf, force = _observables(sol, velocities)
+    _warn_validity(batched, host, lanes)
     return SweepResult(
         field=field, path=path, values=vals, scene=batched, solution=sol,
         dimple_time=dimple, h_inf=h_inf, final_force=force,
