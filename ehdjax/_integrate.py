@@ -20,7 +20,7 @@ import optimistix as optx
 
 from ._config import require_x64
 from ._grid import RadialGrid, make_grid
-from ._rosenbrock import Rodas5P, Rodas5PHermite
+from ._rosenbrock import Rodas5P, dense_stage_solver
 from ._scales import Groups, Scales
 from ._scene import Scene, SceneError
 from ._solids import MotorTravel, Spring
@@ -217,14 +217,19 @@ def build_dynamics(scene: Scene, grid: RadialGrid):
 
 def _solver_for(dyn, options: SolverOptions):
     """The diffrax solver and vector field for ``M dy/dt = f``; and whether save times
-    must be step ends (Rodas5P's linear dense output on a singular M)."""
+    must be step ends (Rodas5P's dense output is linear).
+
+    Save times are step ends for Rodas5P. A Hermite interpolant would need
+    dy/dt = M^-1 f, which for a stiff film multiplies the constraint residual left by the
+    step (at tolerance level) by the huge inverse compliance: measured on E = 1 GPa with
+    a soft spring, interpolated saves broke the fluid-volume balance by 24 %, saves at
+    step ends kept it to 2e-7.
+    """
     mass = dyn.mass_matrix()
     if options.method == "rodas5p":
-        if dyn.algebraic:
-            solver = Rodas5P(mass=mass, stage_solver=dyn.stage_solver)
-        else:
-            solver = Rodas5PHermite(mass=mass, mass_inverse=jnp.linalg.inv(mass))
-        return solver, (lambda t, y, args: dyn.implicit_rhs(t, y)), dyn.algebraic
+        stage_solver = dyn.stage_solver if dyn.algebraic else dense_stage_solver
+        solver = Rodas5P(mass=mass, stage_solver=stage_solver)
+        return solver, (lambda t, y, args: dyn.implicit_rhs(t, y)), True
     if dyn.algebraic:
         raise SceneError(
             f"method {options.method!r} integrates ODEs only; this film's model is "

@@ -148,18 +148,3 @@ class Rodas5P(_AbstractRodas5P):
 
     def _dense_info(self, f, t1, y0, y1, f0, h):
         return dict(y0=y0, y1=y1)
-
-
-class Rodas5PHermite(_AbstractRodas5P):
-    """Rodas5P for an invertible M, with cubic Hermite dense output (dy/dt = M^-1 f)."""
-
-    mass: jax.Array
-    mass_inverse: jax.Array
-    interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
-
-    def _stage_solve(self, mass, f, t, y, c):
-        return dense_stage_solver(mass, f, t, y, c)
-
-    def _dense_info(self, f, t1, y0, y1, f0, h):
-        k = jnp.stack([self.mass_inverse @ f0, self.mass_inverse @ f(t1, y1)]) * h
-        return dict(y0=y0, y1=y1, k=k)
