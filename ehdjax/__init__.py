@@ -17,6 +17,10 @@ from ._integrate import ValidityWarning as ValidityWarning
 from ._integrate import default_grid as default_grid
 from ._integrate import simulate as simulate
 from ._kernel import influence_matrix as influence_matrix
+from ._layer import BondedLayer as BondedLayer
+from ._layer import layer_correction_matrix as layer_correction_matrix
+from ._layer import layer_grid as layer_grid
+from ._layer import layer_transfer as layer_transfer
 from ._scales import Scales as Scales
 from ._scene import Drive as Drive
 from ._scene import Fluid as Fluid

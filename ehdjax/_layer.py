@@ -50,14 +50,20 @@ field's tail ``p_N (r_max/xi)^4`` (xi > r_max) enters column N-1 the same way.
 x (800 nodes on [0, 22], frequencies s <= 40; ``J0(x_q s_m)`` at fixed nodes comes from
 scipy, so no Bessel function is ever evaluated at a traced argument). Only T and nu are
 traced: thickness (through L, which depends on the fitted h00) and nu may both carry
-gradients. Accuracy: Gamma to ~1e-13 against a brute-force Hankel quadrature, the matrix
-to ~1e-10 on resolved grids (tests/test_layer.py).
+gradients. Accuracy against a brute-force Hankel quadrature of the definition
+(tests/test_layer.py): ~1e-14 of max |M| on grids with cells <= T/2, 1.5e-8 where the
+outer cells are 9 T wide (their Gauss rules then see the T-scale kernel at a cell end).
 
-Resolution. The layer's response is local, on the scale T: the grid spacing must resolve
-T wherever the pressure has curvature, ``dr <= T/2`` or so (``layer_grid``). On coarser
-cells the collocated piecewise-linear pressure, whose curvature sits in kinks at the
-nodes, is seen by a kernel narrower than a cell, and the thin incompressible response
-``~ T^3 Laplacian(p)`` is then wrong by O(1).
+Resolution. The layer's response is local, on the scale T (for a thin incompressible
+film it is ``-(T^3/3G) Laplacian(p)``): the grid spacing must resolve T where the pressure
+lives, besides resolving the pressure itself. Measured on the thin incompressible limit
+(Gaussian pressure, T = 0.08): against 8 cells per T the response moves by 5e-4 of itself
+at 2 cells per T, 7e-4 at 1, 2.5 % at 1/2 and 6 % at 1/4 cell per T. ``layer_grid`` gives
+cells <= T/2 in the core; the default grid (cells 0.0104 L) already does that for
+T >= 0.021 L, e.g. the paper's thin film (T = 0.047 L).
+
+Cost: about N^2 * 16 * 48 table look-ups, 1.5 s for N = 241 on one CPU core (compile 2 s,
+once per grid), done once per ``simulate``; reverse mode recomputes it (checkpointed).
 """
 
 from __future__ import annotations
@@ -65,7 +71,6 @@ from __future__ import annotations
 import functools
 import math
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -225,8 +230,8 @@ def _gamma(r, xi, thickness, coef):
     u2, wu = _theta_rule()
     theta = theta_c[..., None] * u2
     rho = jnp.sqrt(d[..., None] ** 2 + p4[..., None] * jnp.sin(0.5 * theta) ** 2)
-    # A matrix-vector product, not jnp.sum: a reduction fused onto the table lookups
-    # runs ~8x slower on CPU (XLA 0.10).
+    # A matrix-vector product, not jnp.sum: a reduction fused onto the table look-ups
+    # ran ~8x slower on CPU (jax 0.10).
     near = theta_c * (_g_eval(coef, rho / thickness) @ jnp.asarray(wu))
     far = (2.0 / s_sum) * cos_c * _carlson_rf(sig, (rho_c / s_sum) ** 2, jnp.ones_like(sig))
     return 0.5 * xi * (near / thickness - far)
@@ -392,17 +397,20 @@ class BondedLayer(AbstractElastic):
 # --------------------------------------------------------------------------- grid
 
 
-def layer_grid(n: int = 241, thickness_over_length: float = 1.0, r_max: float = 10.0,
+def layer_grid(n: int, thickness_over_length: float, r_max: float = 10.0,
                r_core: float = 1.5, core_fraction: float = 0.6, spacing: float = 0.5,
                far_field: str = "matched") -> RadialGrid:
     """``make_grid(n, r_max, r_core, ...)``, refined so the core spacing is <= spacing * T.
 
-    ``thickness_over_length`` is T / sqrt(2 R h00) (a concrete number: the grid is static).
-    The layer's response is local on the scale T, so wherever the pressure has curvature
-    the cells must be smaller than T (at T/2, the thin incompressible limit is reproduced
-    to ~1e-3; tests/test_layer.py). When ``n`` gives a coarser core, the core gets
-    ``ceil(r_core / (spacing T))`` cells and the outer part keeps its cell count, so the
-    returned grid has more than ``n`` nodes. Thick films (T >~ L) get ``make_grid(n)``.
+    ``thickness_over_length`` is T / sqrt(2 R h00) (a concrete number: the grid is static;
+    with several runs take the smallest). The layer's response is local on the scale T,
+    so where the pressure lives the cells must be smaller than T: at T/2 the thin-layer
+    response is within 5e-4 of a converged one (module notes). When ``n`` gives a coarser
+    core, the core gets ``ceil(r_core / (spacing T))`` cells and the outer part keeps its
+    cell count, so the grid has more than ``n`` nodes (cost of the layer matrix ~ N^2,
+    of each solver step ~ N^2 to N^3). The outer cells (r > r_core, where the pressure is
+    the smooth Reynolds tail) keep growing geometrically. Films with T >= 2 r_core /
+    (core_fraction (n - 1)) (T >= 0.021 L for n = 241) get ``make_grid(n, ...)`` itself.
     """
     t = float(thickness_over_length)
     if not (math.isfinite(t) and t > 0):

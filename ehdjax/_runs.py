@@ -12,6 +12,7 @@ import numpy as np
 
 from ._experiment import Experiment, Run
 from ._grid import RadialGrid, make_grid
+from ._layer import BondedLayer, layer_grid
 from ._scene import Drive, Fluid, Scene, Sphere
 from ._solids import AbstractSolid, HalfSpace, KelvinVoigt
 
@@ -21,15 +22,12 @@ DEFAULT_RADII = 101
 
 
 def solid_for(experiment: Experiment, young_modulus, solid_viscosity=None) -> AbstractSolid:
-    """The film of an experiment: a half-space, Kelvin-Voigt when eta_s is given."""
+    """The film of an experiment: a half-space, or a bonded layer when ``[film]
+    thickness_um`` is given; Kelvin-Voigt when eta_s is given."""
     if experiment.thickness_m is not None:
-        from ._experiment import ExperimentError
-
-        raise ExperimentError(
-            f"{experiment.path}: [film] thickness_um is given, but the finite-thickness "
-            "layer is not available yet; remove the key to treat the film as a half-space"
-        )
-    elastic = HalfSpace(young_modulus, experiment.poisson_ratio)
+        elastic = BondedLayer(young_modulus, experiment.poisson_ratio, experiment.thickness_m)
+    else:
+        elastic = HalfSpace(young_modulus, experiment.poisson_ratio)
     if solid_viscosity is None:
         return elastic
     return KelvinVoigt(elastic, solid_viscosity)
@@ -93,4 +91,10 @@ def grid_for(experiment: Experiment, runs=None, n: int = 241) -> RadialGrid:
         rim = np.sqrt(experiment.radius_m * run.velocity_m_per_s * max(t_end, 0.0) / 2.0)
         r_data = float(np.max(run.r_m)) if run.r_m.size else 0.0
         core = max(core, 1.2 * rim / length, 1.1 * r_data / length)
-    return make_grid(n=n, r_max=max(10.0, 4.0 * core), r_core=core)
+    r_max = max(10.0, 4.0 * core)
+    if experiment.thickness_m is not None:
+        # The spacing must resolve the layer thickness where the pressure is.
+        thinnest = min(experiment.thickness_m / np.sqrt(2.0 * experiment.radius_m * run.initial_gap_m)
+                       for run in runs)
+        return layer_grid(n, thinnest, r_max=r_max, r_core=core)
+    return make_grid(n=n, r_max=r_max, r_core=core)

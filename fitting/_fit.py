@@ -179,11 +179,19 @@ class _Constants(NamedTuple):
     radius: float
     stiffness: float
     poisson: float
+    thickness: float | None  # m; None for a half-space
 
     @staticmethod
     def of(experiment: Experiment) -> "_Constants":
+        thickness = None if experiment.thickness_m is None else float(experiment.thickness_m)
         return _Constants(float(experiment.viscosity_Pa_s), float(experiment.radius_m),
-                          float(experiment.stiffness_N_per_m), float(experiment.poisson_ratio))
+                          float(experiment.stiffness_N_per_m), float(experiment.poisson_ratio),
+                          thickness)
+
+    def elastic(self, young_modulus):
+        if self.thickness is None:
+            return ej.HalfSpace(young_modulus, self.poisson)
+        return ej.BondedLayer(young_modulus, self.poisson, self.thickness)
 
 
 def _run_residuals(consts: _Constants, layout: _Layout, grid, options):
@@ -195,7 +203,7 @@ def _run_residuals(consts: _Constants, layout: _Layout, grid, options):
     def f(material, offset, run):
         log_e, log_eta = material[0], material[1]
         v, h00, t_stop, times, idx, r, h, mask = run
-        elastic = ej.HalfSpace(jnp.exp(log_e), consts.poisson)
+        elastic = consts.elastic(jnp.exp(log_e))
         solid = ej.KelvinVoigt(elastic, jnp.exp(log_eta)) if layout.viscoelastic else elastic
         scene = ej.Scene(
             fluid=ej.Fluid(consts.viscosity),

@@ -123,9 +123,6 @@ def _run(args) -> int:
         experiment = load_experiment(path)
     except ExperimentError as err:
         raise UsageError(str(err)) from None
-    if experiment.thickness_m is not None:
-        raise UsageError(f"{path}: [film] thickness_um is given, but the finite-thickness "
-                         "layer is not available yet; remove the key to fit a half-space")
     if not any(run.t_s.size for run in experiment.runs):
         raise UsageError(f"{path}: no run has a profiles file to fit")
 
