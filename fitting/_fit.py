@@ -384,7 +384,8 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
                 break
     timing["iterations"] = time.perf_counter() - t_iter
 
-    return _summarise(experiment, runs, settings, layout, names, theta, res, jac, batch,
+    return _summarise(evaluate, loss, experiment, runs, settings, layout, names, theta, res,
+                      jac, batch,
                       fixed_log_e, fixed_log_eta, history, iterations, converged, reason,
                       time.perf_counter() - started, timing)
 
@@ -445,7 +446,7 @@ def _scan_young_modulus(experiment, runs, batch, say) -> float:
     return float(math.exp(log_e))
 
 
-def _summarise(experiment, runs, settings, layout, names, theta, res, jac, batch,
+def _summarise(evaluate, loss, experiment, runs, settings, layout, names, theta, res, jac, batch,
                fixed_log_e, fixed_log_eta, history, iterations, converged, reason,
                wall, timing) -> FitResult:
     mask = np.asarray(batch.mask).reshape(-1) > 0
@@ -475,7 +476,9 @@ def _summarise(experiment, runs, settings, layout, names, theta, res, jac, batch
     e_se = 0.0
     if layout.fit_e:
         e_se = e * float(se[0])
-        ident["E"] = _identifiability(float(se[0]), e, "lower")
+        ident["E"] = _identifiability(
+            float(se[0]), "lower",
+            lambda: _loss_bound(evaluate, theta, 0, -1.0, loss, sigma**2))
         k = 1
     eta = eta_se = None
     if layout.viscoelastic:
@@ -483,7 +486,9 @@ def _summarise(experiment, runs, settings, layout, names, theta, res, jac, batch
         eta_se = 0.0
         if layout.fit_eta:
             eta_se = eta * float(se[k])
-            ident["eta_s"] = _identifiability(float(se[k]), eta, "upper")
+            ident["eta_s"] = _identifiability(
+                float(se[k]), "upper",
+                lambda k=k: _loss_bound(evaluate, theta, k, +1.0, loss, sigma**2))
             k += 1
     h00 = {}
     h00_se = {}
@@ -504,17 +509,43 @@ def _summarise(experiment, runs, settings, layout, names, theta, res, jac, batch
     )
 
 
-def _identifiability(rel_se: float, value: float, bound: str) -> dict:
-    """Whether the data pin a log-parameter, and a 95 % one-sided bound when they don't."""
+def _identifiability(rel_se: float, bound: str, profile_bound) -> dict:
+    """Whether the data pin a log-parameter, and a 95 % one-sided bound when they don't.
+
+    The bound comes from the loss itself (``profile_bound``: where the sum of squares has
+    risen by 2.71 sigma^2, the one-sided 95 % point of a chi^2 with one degree of
+    freedom), because a linearisation is meaningless exactly when the parameter is not
+    pinned.
+    """
     if math.isfinite(rel_se) and rel_se < _IDENTIFIABLE_REL_ERR:
         return {"identifiable": True}
-    z = 1.645 * (rel_se if math.isfinite(rel_se) else 50.0)
+    value = profile_bound()
     if bound == "lower":
-        return {"identifiable": False, "lower_bound_95": value * math.exp(-z),
+        return {"identifiable": False, "lower_bound_95": value,
                 "note": "the profiles hardly change with this parameter: only a lower "
                         "bound is supported by the data"}
-    return {"identifiable": False, "upper_bound_95": value * math.exp(z),
+    return {"identifiable": False, "upper_bound_95": value,
             "note": "no viscous signature in the data: only an upper bound is supported"}
+
+
+def _loss_bound(evaluate, theta, index, direction, loss, sigma2):
+    """Walk log-parameter ``index`` by factors of 2 in ``direction`` until the loss rises
+    by 2.71 sigma^2; the crossing (interpolated in log) as the parameter's value."""
+    theta = np.asarray(theta, dtype=float)
+    target = loss + 2.71 * sigma2
+    previous = (theta[index], loss)
+    for step in range(1, 41):
+        trial = theta.copy()
+        trial[index] = theta[index] + direction * step * math.log(2.0)
+        value = float(evaluate(jnp.asarray(trial))[0])
+        if not math.isfinite(value) or value >= target:
+            if not math.isfinite(value):
+                return float(math.exp(previous[0]))
+            x0, y0 = previous
+            frac = (target - y0) / (value - y0)
+            return float(math.exp(x0 + frac * (trial[index] - x0)))
+        previous = (trial[index], value)
+    return float(math.exp(previous[0]))
 
 
 def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float | None,

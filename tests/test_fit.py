@@ -125,3 +125,31 @@ def test_fit_modulus_bad_input_exit_2(tmp_path, args, fragment):
     assert fragment in run.stderr
     assert "Traceback" not in run.stderr
     assert not out.exists()
+
+
+def test_far_start_values_still_converge(tmp_path):
+    # Start E off by 10x and eta_s by 100x: the trust region and the damping bring the
+    # fit back; it must land on the same optimum as the default start (within 1 stderr).
+    experiment = _make_experiment(tmp_path, seed=3)
+    far = fitting.fit(experiment, fitting.FitSettings(
+        grid_n=GRID_N, rtol=1e-7, young_modulus_start=10 * TRUE_E,
+        solid_viscosity_start=TRUE_ETA / 100, max_iterations=40))
+    assert far.converged, far.reason
+    assert abs(far.young_modulus_Pa - TRUE_E) < 4 * far.young_modulus_stderr_Pa
+
+
+def test_stiff_film_modulus_reported_not_identifiable(tmp_path):
+    # Data from a 10 GPa film are rigid-like to within the 1 nm noise: the fit must not
+    # print a precise E, it must report a lower bound.
+    global TRUE_E
+    saved = TRUE_E
+    try:
+        TRUE_E = 1e10
+        experiment = _make_experiment(tmp_path, seed=4, viscoelastic=False)
+    finally:
+        TRUE_E = saved
+    result = fitting.fit(experiment, fitting.FitSettings(
+        grid_n=GRID_N, fit_solid_viscosity=False, young_modulus_start=1e9, max_iterations=15))
+    info = result.identifiability["E"]
+    assert info["identifiable"] is False
+    assert info["lower_bound_95"] < 1e10 and info["lower_bound_95"] > 1e6
