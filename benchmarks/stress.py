@@ -36,11 +36,11 @@ from ehdjax._integrate import build_dynamics  # noqa: E402
 E0, NU0, V0, H0, K0 = 1.08e6, 0.5, 137e-9, 2.5e-6, 165.3
 
 
-def scene(E=E0, nu=NU0, V=V0, h00=H0, k=K0, tau=None, stop=None, rigid=False):
+def scene(E=E0, nu=NU0, V=V0, h00=H0, k=K0, tau=None, stop=None, rigid=False, T=None):
     if rigid:
         solid = ej.Rigid()
     else:
-        solid = ej.HalfSpace(E, nu)
+        solid = ej.HalfSpace(E, nu) if T is None else ej.BondedLayer(E, nu, T)
         if tau is not None:
             solid = ej.KelvinVoigt(solid, tau * E)
     return ej.Scene(ej.Fluid(0.2), ej.Sphere(0.0175), ej.Drive(k, V, h00, stop), solid)
@@ -57,6 +57,10 @@ def cases():
         out.append((f"nu = {nu}", scene(nu=nu), 60.0, None))
     for V in (1e-9, 1e-8, 1e-6, 1e-5):
         out.append((f"V = {V * 1e9:.0f} nm/s", scene(V=V, stop=travel / V), 1.5 * travel / V, None))
+    # Quasi-static: at 1 nm/s a film with tau = 1 s relaxes a thousand times faster than
+    # the gap changes, so it must follow the elastic film.
+    out.append(("V = 1 nm/s, eta_s/E = 1 s", scene(V=1e-9, tau=1.0, stop=travel / 1e-9),
+                1.5 * travel / 1e-9, ("elastic film (quasi-static)", scene(V=1e-9, stop=travel / 1e-9))))
     for h00 in (50e-9, 1e-6, 20e-6):
         out.append((f"h00 = {h00 * 1e9:.0f} nm", scene(h00=h00, stop=max(travel, 2 * h00) / V0),
                     1.2 * max(travel, 2 * h00) / V0, None))
@@ -65,6 +69,9 @@ def cases():
     for tau in (1e-6, 1e-2, 1.0, 100.0):
         lim = ("elastic film", scene()) if tau <= 1e-2 else None
         out.append((f"eta_s/E = {tau:g} s", scene(tau=tau), 60.0, lim))
+    for T in (1e-6, 10.9e-6, 330e-6, 10e-3):
+        lim = ("half-space", scene()) if T >= 10e-3 else None
+        out.append((f"bonded layer T = {T * 1e6:g} um", scene(T=T), 60.0, lim))
     out.append(("motor stop at 8 um, relax to 1000 s", scene(stop=travel / V0), 1000.0, None))
     out.append(("KV, motor stop, relax to 1000 s", scene(tau=1.0, stop=travel / V0), 1000.0, None))
     out.append(("rigid, to contact", scene(rigid=True), 60.0, None))
@@ -95,6 +102,9 @@ def volume_mismatch(sc, sol, grid):
 
 
 def run_case(name, sc, t_end, limit, grid):
+    thickness = getattr(sc.solid, "thickness", None)
+    if thickness is not None:  # the spacing must resolve the layer
+        grid = ej.layer_grid(grid.n, float(thickness) / np.sqrt(2 * 0.0175 * float(sc.drive.initial_gap)))
     # Saves dense near the start (the start-up transient) and uniform after.
     ts = np.unique(np.concatenate([np.geomspace(1e-6 * t_end, 0.05 * t_end, 60),
                                    np.linspace(0.0, t_end, 241)]))
@@ -118,7 +128,7 @@ def run_case(name, sc, t_end, limit, grid):
         E = float(sc.solid.young_modulus)
         row["strain"] = float(np.nanmax(np.asarray(sol.p)[valid])) / E
     if limit is not None:
-        ref = ej.simulate(limit[1], ts, grid)
+        ref = ej.simulate(limit[1], ts, ej.make_grid(n=grid.n) if thickness else grid)
         both = valid & np.asarray(ref.valid)
         row["limit"] = limit[0]
         row["error_nm"] = float(np.max(np.abs(h[both, 0] - np.asarray(ref.h)[both, 0]))) * 1e9

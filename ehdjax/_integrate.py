@@ -140,10 +140,27 @@ def default_grid(scene: Scene | None = None) -> RadialGrid:
     """The default grid: 241 nodes to r_max = 10 sqrt(2 R h00), matched far field.
 
     On the paper scene its h(0, t) is within 0.1 nm of a converged run (0.07 nm measured
-    against N = 801; the error falls as 1/N^2).
+    against N = 801; the error falls as 1/N^2). A film of finite thickness T gets its
+    core refined to cells of at most T/2 (``layer_grid``), which needs concrete values.
     """
-    del scene
-    return make_grid(n=241)
+    thickness = _film_thickness(scene)
+    if thickness is None:
+        return make_grid(n=241)
+    from ._layer import layer_grid
+
+    try:
+        t_over_l = float(thickness) / float(
+            np.sqrt(2.0 * scene.sphere.radius * scene.drive.initial_gap))
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        raise SceneError("a traced film thickness or gap needs an explicit grid: pass "
+                         "grid=ehdjax.layer_grid(...)") from None
+    return layer_grid(241, t_over_l)
+
+
+def _film_thickness(scene):
+    solid = None if scene is None else scene.solid
+    solid = getattr(solid, "elastic", solid)  # Kelvin-Voigt wraps an elastic film
+    return getattr(solid, "thickness", None)
 
 
 def simulate(scene: Scene, ts, grid: RadialGrid | None = None,
