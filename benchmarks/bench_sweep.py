@@ -13,10 +13,14 @@ r_core = 2.0) and n = 81 (smaller). Compared, each in the same process:
 - ``loop``: a Python loop of ``ehdjax.simulate``, one call per velocity;
 - ``map_2dev``/``vmap_2dev``: the sweep sharded over 2 CPU devices
   (``XLA_FLAGS=--xla_force_host_platform_device_count=2``, one per core), measured in a
-  subprocess because the flag must be set before JAX starts.
+  subprocess because the flag must be set before JAX starts. The CPU client runs the
+  two devices' programs one after another (they hold host callbacks), so this row shows
+  the cost of sharding, not a speed-up; its ratio is to the subprocess's own one solve.
 
 Times are wall-clock seconds, median of the repeats after a first (compiling) call, which
-is reported apart. The sweep times include the per-lane observables (numpy, ~1 ms/lane).
+is reported apart; the repeats are interleaved (each round times every configuration
+once), so load from other processes falls on all of them alike. The sweep times include
+the per-lane observables (numpy, ~1 ms/lane).
 
 Run from the repository root::
 
@@ -29,12 +33,14 @@ Writes ``benchmarks/results/sweep.json`` (``sweep_quick.json`` with ``--quick``)
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import statistics
 import subprocess
 import sys
 import time
+import warnings
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -59,7 +65,12 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 import ehdjax  # noqa: E402
+from ehdjax._integrate import ValidityWarning  # noqa: E402
 from ehdjax._sweep import sweep, sweep_grid  # noqa: E402
+
+# The fast lanes exceed the small-strain bound (that is physics, not the benchmark's
+# business): keep the timing table readable.
+warnings.simplefilter("ignore", ValidityWarning)
 
 T_END_S = 60.0
 SAVE_COUNT = 121
@@ -72,54 +83,57 @@ def velocities(lanes: int) -> np.ndarray:
     return np.geomspace(V_MIN, V_MAX, lanes)
 
 
-def timed(fn, repeats):
-    """(first-call seconds, repeat seconds, last result)."""
-    t0 = time.perf_counter()
-    out = fn()
-    first = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return first, times, out
-
-
 def loop(scene, ts, vs, grid):
     sols = [ehdjax.simulate(ehdjax.paper_scene(velocity=v), ts, grid) for v in vs]
     return jax.block_until_ready(sols)
 
 
+def _steps(out):
+    if isinstance(out, list):
+        return [int(s.num_steps) for s in out], [int(s.status) for s in out]
+    if hasattr(out, "steps"):
+        return out.steps.tolist(), out.status.tolist()
+    return [int(out.num_steps)], [int(out.status)]
+
+
 def measure(n, lane_counts, modes, repeats, with_loop=True):
-    """Rows for one grid size: the single solve, then each lane count and mode."""
+    """Rows for one grid size.
+
+    Every configuration (the single solve included) is called once to compile, then the
+    repeats are interleaved: each round times every configuration once, so that load
+    from other processes falls on all of them alike.
+    """
     scene = ehdjax.paper_scene()
     ts = np.linspace(0.0, T_END_S, SAVE_COUNT)
     grid = sweep_grid(ehdjax.paper_scene(velocity=V_MAX), T_END_S, n=n)
-    rows = []
-    first, times, sol = timed(
-        lambda: jax.block_until_ready(ehdjax.simulate(ehdjax.paper_scene(velocity=V_ONE),
-                                                      ts, grid)), repeats)
-    one = statistics.median(times)
-    rows.append(dict(n=n, lanes=1, mode="one", first_call_s=first, median_s=one,
-                     min_s=min(times), times_s=times, steps=[int(sol.num_steps)],
-                     status=[int(sol.status)]))
+    configs = [(1, "one", lambda: jax.block_until_ready(
+        ehdjax.simulate(ehdjax.paper_scene(velocity=V_ONE), ts, grid)))]
     for lanes in lane_counts:
         vs = velocities(lanes)
         for mode in modes:
-            first, times, res = timed(lambda: sweep(scene, ts, vs, grid=grid, mode=mode),
-                                      repeats)
-            rows.append(dict(n=n, lanes=lanes, mode=f"{mode}" if res.n_devices == 1
-                             else f"{mode}_{res.n_devices}dev",
-                             first_call_s=first, median_s=statistics.median(times),
-                             min_s=min(times), times_s=times, steps=res.steps.tolist(),
-                             status=res.status.tolist()))
+            configs.append((lanes, mode, functools.partial(sweep, scene, ts, vs, grid=grid,
+                                                           mode=mode)))
         if with_loop:
-            first, times, sols = timed(lambda: loop(scene, ts, vs, grid), repeats)
-            rows.append(dict(n=n, lanes=lanes, mode="loop", first_call_s=first,
-                             median_s=statistics.median(times), min_s=min(times),
-                             times_s=times, steps=[int(s.num_steps) for s in sols],
-                             status=[int(s.status) for s in sols]))
+            configs.append((lanes, "loop", functools.partial(loop, scene, ts, vs, grid)))
+    rows = []
+    for lanes, mode, fn in configs:
+        t0 = time.perf_counter()
+        out = fn()
+        first = time.perf_counter() - t0
+        steps, status = _steps(out)
+        if hasattr(out, "n_devices") and out.n_devices > 1:
+            mode = f"{mode}_{out.n_devices}dev"
+        rows.append(dict(n=n, lanes=lanes, mode=mode, first_call_s=first, times_s=[],
+                         steps=steps, status=status))
+    for _ in range(repeats):
+        for row, (_, _, fn) in zip(rows, configs):
+            t0 = time.perf_counter()
+            fn()
+            row["times_s"].append(time.perf_counter() - t0)
+    one = statistics.median(rows[0]["times_s"])
     for r in rows:
+        r["median_s"] = statistics.median(r["times_s"])
+        r["min_s"] = min(r["times_s"])
         r["ratio_to_one_solve"] = r["median_s"] / one
         r["grid"] = dict(n=grid.n, r_core=grid.r_core, r_max=grid.r_max)
         print_row(r)
@@ -141,13 +155,24 @@ def print_row(r):
 def machine_info() -> dict:
     from bench_forward import machine_info as info
 
-    return info()
+    out = info()
+    root = os.path.dirname(_HERE)
+    try:  # the solver changes often: say which one was timed
+        out["git_commit"] = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root,
+                                           capture_output=True, text=True).stdout.strip()
+        out["git_dirty_ehdjax"] = bool(subprocess.run(
+            ["git", "status", "--porcelain", "ehdjax"], cwd=root, capture_output=True,
+            text=True).stdout.strip())
+    except OSError:
+        pass
+    out["solver_options"] = repr(ehdjax.SolverOptions())
+    return out
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="n = 81 only, 2 repeats")
-    ap.add_argument("--repeats", type=int, default=None, help="timed repeats (default 3)")
+    ap.add_argument("--repeats", type=int, default=None, help="timed rounds (default 3)")
     ap.add_argument("--out", default=os.path.join(_HERE, "results"), help="output folder")
     ap.add_argument("--devices", type=int, default=None,
                     help="(internal) run the sharded rows on this many CPU devices, print "

@@ -29,6 +29,9 @@ from ._scene import SceneError as SceneError
 from ._scene import Sphere as Sphere
 from ._scene import paper_scene as paper_scene
 from ._solids import AbstractElastic as AbstractElastic
+from ._sweep import SweepResult as SweepResult
+from ._sweep import sweep as sweep
+from ._sweep import sweep_grid as sweep_grid
 from ._solids import AbstractSolid as AbstractSolid
 from ._solids import HalfSpace as HalfSpace
 from ._solids import KelvinVoigt as KelvinVoigt

@@ -12,17 +12,23 @@ With several devices (``len(jax.devices()) > 1``) the lane axis is sharded over 
 ``jax.sharding.Mesh`` ("lanes"): the values are padded to a multiple of the device count
 (with copies of the last value, dropped again afterwards) and placed with
 ``jax.device_put(values, NamedSharding(mesh, P("lanes")))``; each device then runs the
-same compiled sweep on its own shard (its block of lanes), dispatched asynchronously so
-the devices run at once, with no communication between them (each device runs its own
-adaptive loops). The per-device solutions are assembled into global arrays sharded the
-same way (``jax.make_array_from_single_device_arrays``).
+same compiled sweep on its own shard (its block of lanes), dispatched asynchronously, with
+no communication between devices (each runs its own adaptive loops). The per-device
+solutions are assembled into global arrays sharded the same way
+(``jax.make_array_from_single_device_arrays``). On GPUs the devices are expected to run
+at once (not measured: this project's machine has no GPU); CPU devices
+(``--xla_force_host_platform_device_count``) run one after another (measured, see
+``_sharded``), so on a CPU sharding is correct but not faster.
 
 Why not one partitioned program: XLA's automatic partitioning of the vmapped solve
 (``jit`` of sharded inputs) compiles, but its adaptive loops synchronise the devices
 through all-reduced loop predicates, and with several CPU devices it deadlocked (16
 lanes on 2 devices); ``jax.shard_map`` and ``jax.pmap`` fail inside lineax/equinox
 (lineax 0.1.1: "pytree does not match out_structure" under manual sharding). The cost of
-the per-device route is one compile per device (each is cached).
+the per-device route is one compile per device, each kept in JAX's in-memory cache; on
+GPUs the persistent compilation cache (which ``ehdjax`` commands turn on) ignores the
+device assignment, so the second and later devices load the first one's executable
+(not tested here: this project's machine has no GPU).
 """
 
 from __future__ import annotations
@@ -189,6 +195,8 @@ def sweep_grid(scene: Scene, t_end: float, n: int = 241) -> RadialGrid:
     motor runs. The core is ``max(1.5, 1.2 rim / L)`` rounded up to a multiple of 0.25 (so
     that nearby sweeps share one compiled program), ``r_max = max(10, 4 core)``; for the
     paper scene below about 270 nm/s over 60 s it is ``make_grid(n)``, the default grid.
+    A bonded layer gets ``layer_grid`` (cells finer than the thinnest lane's thickness),
+    as ``ehdjax simulate`` and the fit do.
     """
     drive = scene.drive
     radius = np.asarray(scene.sphere.radius, dtype=np.float64)
@@ -201,7 +209,15 @@ def sweep_grid(scene: Scene, t_end: float, n: int = 241) -> RadialGrid:
     length = np.sqrt(2.0 * radius * h00)
     core = max(1.5, float(np.max(1.2 * rim / length)))
     core = math.ceil(core * 4.0 - 1e-9) / 4.0
-    return make_grid(n=n, r_max=max(10.0, 4.0 * core), r_core=core)
+    r_max = max(10.0, 4.0 * core)
+    solid = getattr(scene.solid, "elastic", scene.solid)
+    thickness = getattr(solid, "thickness", None)
+    if thickness is not None:  # a bonded layer: cells finer than its thickness (_layer)
+        from ._layer import layer_grid
+
+        thinnest = float(np.min(np.asarray(thickness, dtype=np.float64) / length))
+        return layer_grid(n, thinnest, r_max=r_max, r_core=core)
+    return make_grid(n=n, r_max=r_max, r_core=core)
 
 
 # --------------------------------------------------------------------------- result
@@ -317,13 +333,30 @@ def _observables(sol: Solution, velocities: np.ndarray):
     return host, dimple, h_inf, force
 
 
-def _warn_validity(batched: Scene, host: Solution, lanes: int) -> None:
-    """``simulate``'s small-strain warning, once per lane that leaves the regime."""
-    from ._integrate import _warn_outside_validity
+def _warn_validity(result: "SweepResult") -> None:
+    """``simulate``'s small-strain warning, once per sweep, naming the lanes concerned."""
+    import warnings
 
-    for i in range(lanes):
-        lane_scene = jax.tree.map(lambda x: x if np.ndim(x) == 0 else x[i], batched)
-        _warn_outside_validity(lane_scene, jax.tree.map(lambda x: x[i], host))
+    from ._integrate import MAX_STRAIN, ValidityWarning
+
+    modulus = getattr(result.scene.solid, "young_modulus", None)
+    if modulus is None:
+        return
+    modulus = np.broadcast_to(np.asarray(modulus, dtype=np.float64), (len(result),))
+    p = np.where(np.asarray(result.solution.valid)[:, :, None],
+                 np.asarray(result.solution.p), -np.inf)
+    strain = np.max(p, axis=(1, 2)) / modulus
+    over = np.flatnonzero(strain > MAX_STRAIN)
+    if over.size == 0:
+        return
+    name, shown = result.value_column()
+    lanes = ", ".join(f"{shown[i]:.4g}" for i in over)
+    warnings.warn(
+        f"strain beyond linear elasticity in {over.size} of {len(result)} lanes ({name} = "
+        f"{lanes}): peak pressure / E up to {100 * float(strain[over].max()):.2g} % exceeds "
+        f"the small-strain bound of {100 * MAX_STRAIN:g} % assumed by the model",
+        ValidityWarning, stacklevel=3,
+    )
 
 
 # --------------------------------------------------------------------------- sweep
@@ -397,17 +430,18 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
     sol = jax.block_until_ready(sol)
     velocities = np.broadcast_to(np.asarray(batched.drive.velocity, dtype=np.float64), (lanes,))
     host, dimple, h_inf, force = _observables(sol, velocities)
-    _warn_validity(batched, host, lanes)
-    return SweepResult(
+    result = SweepResult(
         field=field, path=path, values=vals, scene=batched, solution=sol,
         dimple_time=dimple, h_inf=h_inf, final_force=force,
         status=host.status.astype(np.int64), t_final=host.t_final.astype(np.float64),
         steps=host.num_steps.astype(np.int64), mode=mode, n_devices=n_dev,
     )
+    _warn_validity(result)
+    return result
 
 
 def _sharded(scene, ts, vals, devices, static) -> Solution:
-    """The lanes sharded over ``devices``: one shard per device, run concurrently."""
+    """The lanes sharded over ``devices``: one shard and one program per device."""
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     lanes = vals.size
@@ -417,8 +451,15 @@ def _sharded(scene, ts, vals, devices, static) -> Solution:
     padded = np.concatenate([vals, np.repeat(vals[-1:], (-lanes) % n_dev)])
     lane_values = jax.device_put(padded, sharding)
     shards = {shard.device: shard.data for shard in lane_values.addressable_shards}
+
+    # Dispatched one device after another; JAX's dispatch is asynchronous, so on GPUs the
+    # devices run at once. On CPU they do not overlap: the solver's programs hold host
+    # callbacks (equinox's runtime error checks), and the CPU client runs such programs
+    # inline in the dispatching thread (measured: 2 CPU devices took as long as 1).
+    # Running them from one thread per device did overlap them (1.8x on 2 cores) but
+    # deadlocked in vmap mode, where those callbacks run at every step.
     parts = []
-    for device in mesh.devices.flat:  # asynchronous dispatch: all devices run at once
+    for device in mesh.devices.flat:
         local_scene, local_ts = jax.device_put((scene, ts), device)
         parts.append(_sweep_compiled(local_scene, local_ts, shards[device], **static))
 

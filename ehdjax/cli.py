@@ -104,8 +104,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="simulated time (default: the run's duration)")
     swp.add_argument("--out", type=Path, required=True, help="output folder")
     swp.add_argument("--grid-n", type=int, default=241, help="radial nodes (default 241)")
-    swp.add_argument("--save-count", type=int, default=241,
-                     help="save times from 0 to the duration (default 241)")
+    swp.add_argument("--save-count", type=int, default=121,
+                     help="save times from 0 to the duration (default 121; each is a "
+                          "solver step end)")
     swp.add_argument("--mode", choices=("auto", "vmap", "map"), default="auto",
                      help="how the lanes run (default auto: map on CPU, vmap on GPU)")
     swp.add_argument("--force", action="store_true", help="overwrite existing output files")
@@ -252,7 +253,7 @@ def _sweep_command(args) -> int:
         warnings.simplefilter("always")
         try:
             result = sweep(scene, ts, velocities, "velocity", grid=grid, mode=args.mode)
-        except (SceneError, ValueError) as err:
+        except SceneError as err:
             raise UsageError(str(err)) from None
     for text in dict.fromkeys(str(w.message) for w in caught):  # each once, in order
         print(f"ehdjax: warning: {text}", file=sys.stderr, flush=True)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import ehdjax as ej
+from ehdjax._observables import dimple_time
 from ehdjax._sweep import SweepResult, _sweep_compiled, resolve_field, sweep
 
 GRID = ej.make_grid(n=41)
@@ -18,12 +19,15 @@ VELOCITIES = np.array([60e-9, 137e-9, 300e-9])
 
 # Tolerance for "a lane equals its solo run". Each lane runs the same operations as a
 # solo ``simulate``; under vmap the linear algebra is batched, which can change the
-# rounding of a dot product (1e-16 relative), never the algorithm. The step controller
-# works at rtol = atol = 1e-6 on the gap in units of h00 = 2.5 um, i.e. a local error
-# budget of 2.5e-3 nm per step, so agreement to 1e-4 nm (25x below that) with the same
-# step count shows the lanes are the solo runs, up to round-off amplified by at most a
-# few steps. (Measured: 0 for map, 5e-11 nm for vmap.)
-TOL_M = 1e-13
+# rounding of a dot product (1e-16 relative), never the algorithm. Round-off can still
+# flip one step-size decision of the adaptive controller, after which the lane follows a
+# slightly different step sequence whose difference is bounded by the solver's error
+# control: rtol = atol = 1e-6 on the gap in units of h00 = 2.5 um, a local error budget
+# of 2.5e-3 nm per step. So lanes must agree with their solo runs to 1e-3 nm, and in step
+# count to 5 %. Measured: bitwise for map; 5e-11 nm here for vmap, and on the benchmark's
+# 16-lane, 60 s sweep one lane took 6 steps fewer than solo and moved by 8.5e-6 nm.
+TOL_M = 1e-12
+REL_P = 1e-6
 
 
 def _quiet(fn, *args, **kw):
@@ -39,16 +43,16 @@ def _solo(scene):
 def _assert_lane_is_solo(result: SweepResult, i: int, solo) -> None:
     lane = result.lane(i)
     assert int(lane.status) == int(solo.status)
-    assert int(lane.num_steps) == int(solo.num_steps)
+    assert abs(int(lane.num_steps) - int(solo.num_steps)) <= 0.05 * int(solo.num_steps)
+    assert float(lane.t_final) == pytest.approx(float(solo.t_final), rel=1e-6)
     assert np.array_equal(lane.valid, np.asarray(solo.valid))
     for name in ("h", "p", "x0", "force"):
         a, b = np.asarray(getattr(lane, name)), np.asarray(getattr(solo, name))
-        if name == "p" or name == "force":
-            scale = np.nanmax(np.abs(b)) + 1e-300
-            assert np.nanmax(np.abs(a - b)) <= 1e-10 * scale, name
+        assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        if name in ("p", "force"):
+            assert np.nanmax(np.abs(a - b)) <= REL_P * np.nanmax(np.abs(b)), name
         else:
             assert np.nanmax(np.abs(a - b)) <= TOL_M, name
-        assert np.array_equal(np.isnan(a), np.isnan(b)), name
 
 
 @pytest.mark.parametrize("mode", ["vmap", "map"])
@@ -61,14 +65,12 @@ def test_sweep_equals_solo_runs(mode):
         solo = _solo(ej.paper_scene(velocity=v))
         _assert_lane_is_solo(result, i, solo)
         # Per-lane observables are those of the solo run.
-        from ehdjax._observables import dimple_time
-
         td = dimple_time(solo)
         assert (np.isnan(result.dimple_time[i]) if td is None
-                else abs(result.dimple_time[i] - td) < 1e-6)
-        assert result.final_force[i] == pytest.approx(float(solo.force[-1]), rel=1e-10)
-    assert np.all(result.status == 0) and np.all(result.t_final == TS[-1])
-    assert result.dimple_time[0] != result.dimple_time[-1]  # the lanes differ
+                else abs(result.dimple_time[i] - td) < 1e-3)
+        assert result.final_force[i] == pytest.approx(float(solo.force[-1]), rel=REL_P)
+    assert np.all(result.status == 0) and np.allclose(result.t_final, TS[-1], rtol=1e-12)
+    assert result.final_force[0] < result.final_force[1] < result.final_force[2]
 
 
 def test_one_lane_at_contact_does_not_spoil_the_others():
@@ -78,7 +80,7 @@ def test_one_lane_at_contact_does_not_spoil_the_others():
     vs = [50e-9, 2000e-9, 137e-9]
     result = sweep(scene, TS, vs, grid=GRID)
     assert result.status.tolist() == [0, 1, 0]
-    assert 0 < result.t_final[1] < TS[-1] and result.t_final[[0, 2]].tolist() == [20.0, 20.0]
+    assert 0 < result.t_final[1] < TS[-1] - 1 and np.allclose(result.t_final[[0, 2]], 20.0)
     assert "min_gap" in result.messages[1] and result.messages[0] == "finished"
     valid = np.asarray(result.solution.valid)
     assert valid[[0, 2]].all() and not valid[1].all() and valid[1, 0]
@@ -155,17 +157,20 @@ SHARDED = textwrap.dedent("""
     ts = np.linspace(0.0, 10.0, 11)
     grid = ej.make_grid(n=41)
     vs = np.geomspace(60e-9, 300e-9, 5)  # 5 lanes on 4 devices: padded to 8
-    for mode in ("map", "vmap"):
-        many = sweep(ej.paper_scene(), ts, vs, grid=grid, mode=mode)
-        one = sweep(ej.paper_scene(), ts, vs, grid=grid, mode=mode, devices=jax.devices()[:1])
+    # Each device compiles its own copy (CPU): the rigid film keeps the vmap case cheap.
+    for mode, solid in (("map", None), ("vmap", ej.Rigid())):
+        scene = ej.paper_scene(solid=solid)
+        many = sweep(scene, ts, vs, grid=grid, mode=mode)
+        one = sweep(scene, ts, vs, grid=grid, mode=mode, devices=jax.devices()[:1])
         assert many.n_devices == 4 and one.n_devices == 1
         assert len(many.solution.h.sharding.device_set) == 4, many.solution.h.sharding
         assert many.solution.h.shape == one.solution.h.shape == (5, 11, 41)
-        assert many.steps.tolist() == one.steps.tolist()
+        # Same tolerance as a lane against its solo run (see TOL_M in the test module).
+        assert np.all(np.abs(many.steps - one.steps) <= 0.05 * one.steps)
         assert many.status.tolist() == one.status.tolist() == [0] * 5
         dh = np.nanmax(np.abs(np.asarray(many.solution.h) - np.asarray(one.solution.h)))
-        assert dh <= 1e-13, dh
-        assert np.allclose(many.final_force, one.final_force, rtol=1e-10, atol=0)
+        assert dh <= 1e-12, dh
+        assert np.allclose(many.final_force, one.final_force, rtol=1e-6, atol=0)
         print(mode, "max |dh| =", dh)
     print("SHARDED OK")
 """)
@@ -217,7 +222,7 @@ def test_cli_sweep_end_to_end(tmp_path):
                         "t_final_s,steps")
     data = np.genfromtxt(out / "sweep.csv", delimiter=",", names=True)
     assert data["velocity_nm_per_s"].tolist() == [100.0, 400.0]
-    assert data["status"].tolist() == [0, 0] and data["t_final_s"].tolist() == [20.0, 20.0]
+    assert data["status"].tolist() == [0, 0] and np.allclose(data["t_final_s"], 20.0)
     assert np.all(data["final_force_N"] > 0) and np.all(data["steps"] > 0)
     assert (out / "sweep.png").stat().st_size > 1000
     again = _cli(tmp_path, "100,400")
