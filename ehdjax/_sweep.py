@@ -382,21 +382,33 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
             runs unsharded.
 
     ``mode="auto"`` is "map" on CPU and "vmap" on GPU/TPU. Measured on this project's
-    2-core CPU (``benchmarks/bench_sweep.py``, paper scene, 0-60 s, 121 save times; see
-    ``benchmarks/results/sweep.json``), ``lax.map`` beat ``vmap``:
+    2-core CPU (``benchmarks/bench_sweep.py``, paper scene, 0-60 s, 121 save times,
+    velocities log-spaced 50-400 nm/s, grids ``sweep_grid(..., n)``; medians of 3
+    interleaved rounds, compile excluded; ``benchmarks/results/sweep.json``):
 
-    TABLE_PLACEHOLDER
+    =======================  =======  =======  =======  =========
+    grid, lanes               vmap     map      loop     one solve
+    =======================  =======  =======  =======  =========
+    N = 241, 4 velocities     2.36 s   1.59 s   1.64 s   0.415 s
+    N = 241, 16 velocities    8.27 s   6.28 s   6.61 s   0.415 s
+    N = 81, 4 velocities      0.38 s   0.18 s   0.16 s   0.037 s
+    N = 81, 16 velocities     0.90 s   0.58 s   0.65 s   0.037 s
+    =======================  =======  =======  =======  =========
 
-    (medians, compile excluded; velocities log-spaced 50-400 nm/s). Why: the lanes take
-    different numbers of steps (90-110 here) and a vmapped adaptive loop runs in lockstep
-    until its slowest lane ends, with every lane paying for every rejected step of any
-    lane; on a CPU the batched dense LU and Jacobian of each step cost the same per lane
-    as unbatched ones (LAPACK runs lane by lane), so batching saves only the small
-    per-iteration overhead and loses the lockstep waste. ``map`` runs each lane's own
-    step sequence, and also differs from a one-at-a-time ``simulate`` only in being one
-    compiled program (no per-call dispatch). On an accelerator a batched step costs about
-    one lane's, so there the lockstep waste is the cheaper side: "auto" picks "vmap"
-    there (not measured here; this project's CPU box has no GPU).
+    ("loop": a Python loop of ``simulate``; "one solve": V = 137 nm/s.) ``lax.map`` was
+    1.3-2.1x faster than ``vmap`` in every case, and 5-11 % faster than the loop at 16 lanes
+    (level with it at 4, within the noise of this shared machine).
+    Why: the lanes take different numbers of steps (251-322 here) and a vmapped adaptive
+    loop runs in lockstep until its slowest lane ends; under vmap every ``lax.cond`` of
+    the solver becomes a ``select`` that evaluates both branches; and on a CPU a batched
+    dense LU or Jacobian costs the same per lane as unbatched ones (LAPACK runs lane by
+    lane), so batching saves only the per-iteration overhead. ``map`` runs each lane's
+    own step sequence, like the loop, minus the per-call dispatch. Either way the work is
+    the lanes' total step count (16 velocities: 4432 steps, 17 times the 137 nm/s run's
+    260), so on one CPU core a 16-velocity sweep costs about 15x one solve: the target of
+    8x is missed. On an accelerator a batched step costs about one lane's step, so there
+    the lockstep waste is the cheaper side and "auto" picks "vmap" (not measured: this
+    project's machine has no GPU).
 
     Returns:
         a ``SweepResult``; ``result.solution`` is the batched ``Solution``.

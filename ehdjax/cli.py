@@ -70,7 +70,8 @@ def _run_index(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a run number (1, 2, ...), got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected a run number (1, 2, ...), got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"run numbers start at 1, got {text!r}")
     return value
