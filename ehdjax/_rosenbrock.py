@@ -134,8 +134,9 @@ class _AbstractRodas5P(diffrax.AbstractAdaptiveSolver):
 class Rodas5P(_AbstractRodas5P):
     """Rodas5P for a possibly singular M (differential-algebraic systems).
 
-    Dense output is linear between steps (a singular M gives no derivative to build a
-    Hermite interpolant from), so save times must be step ends: pass them as the step
+    Dense output is linear between steps, so save times must be step ends (a Hermite
+    interpolant needs dy/dt = M^-1 f, singular or ill-conditioned here: see
+    ``_integrate._solver_for``): pass them as the step
     controller's ``step_ts``.
     """
 
