@@ -32,7 +32,6 @@ import equinox as eqx
 
 import diffrax
 import jax
-import jax.numpy as jnp
 
 _A = (
     (3.0,),

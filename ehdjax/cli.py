@@ -33,7 +33,8 @@ class UsageError(Exception):
     """A user mistake on the command line: printed as one line, exit code 2."""
 
 
-def _positive(text: str) -> float:
+def positive_number(text: str) -> float:
+    """argparse type: a positive finite float, with a one-line message otherwise."""
     try:
         value = float(text)
     except ValueError:
@@ -82,8 +83,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="run the forward model on an experiment file")
     sim.add_argument("experiment", type=Path, help="experiment TOML file")
-    sim.add_argument("--young-modulus-Pa", type=_positive, required=True, dest="E")
-    sim.add_argument("--solid-viscosity-Pa-s", type=_positive, default=None, dest="eta_s",
+    sim.add_argument("--young-modulus-Pa", type=positive_number, required=True, dest="E")
+    sim.add_argument("--solid-viscosity-Pa-s", type=positive_number, default=None, dest="eta_s",
                      help="Kelvin-Voigt solid viscosity (omit for an elastic film)")
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     sim.add_argument("--grid-n", type=int, default=241, help="radial nodes (default 241)")
@@ -95,13 +96,13 @@ def _parser() -> argparse.ArgumentParser:
     swp.add_argument("--velocities-nm-per-s", type=_velocity_list, required=True,
                      dest="velocities", metavar="V1,V2,...",
                      help="comma-separated motor velocities in nm/s, e.g. 50,100,200,400")
-    swp.add_argument("--young-modulus-Pa", type=_positive, default=1.08e6, dest="E",
+    swp.add_argument("--young-modulus-Pa", type=positive_number, default=1.08e6, dest="E",
                      help="film Young's modulus (default 1.08e6, the paper's)")
-    swp.add_argument("--solid-viscosity-Pa-s", type=_positive, default=None, dest="eta_s",
+    swp.add_argument("--solid-viscosity-Pa-s", type=positive_number, default=None, dest="eta_s",
                      help="Kelvin-Voigt solid viscosity (omit for an elastic film)")
     swp.add_argument("--run", type=_run_index, default=1, dest="run",
                      help="the run whose initial gap and motor stop are used (default 1)")
-    swp.add_argument("--duration-s", type=_positive, default=None, dest="duration",
+    swp.add_argument("--duration-s", type=positive_number, default=None, dest="duration",
                      help="simulated time (default: the run's duration)")
     swp.add_argument("--out", type=Path, required=True, help="output folder")
     swp.add_argument("--grid-n", type=int, default=241, help="radial nodes (default 241)")

@@ -415,23 +415,29 @@ def _progress_line(it, loss, theta, layout):
     return "  ".join(parts)
 
 
-def _scan_young_modulus(experiment, runs, batch, say) -> float:
-    """Best elastic E on a log grid 1 kPa..1 GPa (coarse grid, loose tolerance)."""
+@functools.lru_cache(maxsize=8)
+def _scan_losses(consts: _Constants, grid):
+    """Compiled ``(log E values, batch) -> elastic loss per value``, shared between fits."""
     layout = _Layout(True, False, False, ())
-    grid = grid_for(experiment, runs, n=61)
-    options = ej.SolverOptions(rtol=1e-4, atol=1e-4)
-    residuals = make_residuals(_Constants.of(experiment), layout, grid, options)
-    candidates = np.log(np.logspace(3, 9, 13))
+    residuals = make_residuals(consts, layout, grid, ej.SolverOptions(rtol=1e-4, atol=1e-4))
 
     @jax.jit
-    def losses(log_es):
+    def losses(log_es, batch):
         def one(log_e):
             res, ok = residuals(jnp.reshape(log_e, (1,)), batch, 0.0, 0.0)
             return jnp.where(jnp.all(ok), jnp.sum(res**2), jnp.inf)
 
         return jax.lax.map(one, log_es)
 
-    values = np.asarray(losses(jnp.asarray(candidates)))
+    return losses
+
+
+def _scan_young_modulus(experiment, runs, batch, say) -> float:
+    """Best elastic E on a log grid 1 kPa..1 GPa (coarse grid, loose tolerance)."""
+    grid = grid_for(experiment, runs, n=61)
+    candidates = np.log(np.logspace(3, 9, 13))
+    losses = _scan_losses(_Constants.of(experiment), grid)
+    values = np.asarray(losses(jnp.asarray(candidates), batch))
     if not np.any(np.isfinite(values)):
         raise RuntimeError("no modulus between 1 kPa and 1 GPa could simulate these runs")
     best = int(np.nanargmin(np.where(np.isfinite(values), values, np.inf)))

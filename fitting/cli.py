@@ -11,26 +11,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
+# Light imports only (argparse helpers); the solver loads after parsing.
+from ehdjax.cli import UsageError, check_output_files, positive_number
+
 OUTPUT_FILES = ("fit.json", "report.md", "profiles.png", "central_gap.png",
                 "residuals.png", "loss.png")
-
-
-class UsageError(Exception):
-    """A user mistake: printed as one line, exit code 2."""
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
-    return value
 
 
 def _count(text: str) -> int:
@@ -58,9 +46,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="hold eta_s at --solid-viscosity-start-Pa-s")
     p.add_argument("--fit-initial-gap", choices=("auto", "yes", "no"), default="auto",
                    help="fit each run's h00 (auto: where the file does not give it)")
-    p.add_argument("--young-modulus-start-Pa", type=_positive, default=None)
-    p.add_argument("--solid-viscosity-start-Pa-s", type=_positive, default=None)
-    p.add_argument("--noise-nm", type=_positive, default=None,
+    p.add_argument("--young-modulus-start-Pa", type=positive_number, default=None)
+    p.add_argument("--solid-viscosity-start-Pa-s", type=positive_number, default=None)
+    p.add_argument("--noise-nm", type=positive_number, default=None,
                    help="known measurement noise (default: estimated from residuals)")
     p.add_argument("--grid-n", type=_count, default=121, help="radial nodes (default 121)")
     p.add_argument("--max-iterations", type=_count, default=30)
@@ -113,12 +101,7 @@ def _run(args) -> int:
     path = EXAMPLE if args.example else args.experiment
     settings = _settings(args)
     out = args.out
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a folder")
-    clash = [n for n in OUTPUT_FILES if (out / n).exists()]
-    if clash and not args.force:
-        raise UsageError(f"{out} already holds {', '.join(clash)}; pass --force to overwrite, "
-                         "or choose another --out")
+    check_output_files(out, OUTPUT_FILES, args.force)
     try:
         experiment = load_experiment(path)
     except ExperimentError as err:
