@@ -20,7 +20,7 @@ import optimistix as optx
 
 from ._config import require_x64
 from ._grid import RadialGrid, make_grid
-from ._rosenbrock import Rodas5P, dense_stage_solver
+from ._rosenbrock import Rodas5P
 from ._scales import Groups, Scales
 from ._scene import Scene, SceneError
 from ._solids import MotorTravel, Spring
@@ -233,20 +233,18 @@ def build_dynamics(scene: Scene, grid: RadialGrid):
 
 
 def _solver_for(dyn, options: SolverOptions):
-    """The diffrax solver and vector field for ``M dy/dt = f``; and whether save times
-    must be step ends (Rodas5P's dense output is linear).
+    """The diffrax solver and vector field for ``M dy/dt = f``.
 
-    Save times are step ends for Rodas5P. A Hermite interpolant would need
-    dy/dt = M^-1 f, which for a stiff film multiplies the constraint residual left by the
-    step (at tolerance level) by the huge inverse compliance: measured on E = 1 GPa with
-    a soft spring, interpolated saves broke the fluid-volume balance by 24 %, saves at
-    step ends kept it to 2e-7.
+    Rodas5P saves through its own continuous extension (built from the stages). A Hermite
+    interpolant would need dy/dt = M^-1 f, which for a stiff film multiplies the
+    constraint residual left by the step (at tolerance level) by the huge inverse
+    compliance: measured on E = 1 GPa with a soft spring, Hermite saves broke the
+    fluid-volume balance by 24 %.
     """
     mass = dyn.mass_matrix()
     if options.method == "rodas5p":
-        stage_solver = dyn.stage_solver if dyn.algebraic else dense_stage_solver
-        solver = Rodas5P(mass=mass, stage_solver=stage_solver)
-        return solver, (lambda t, y, args: dyn.implicit_rhs(t, y)), True
+        solver = Rodas5P(mass=mass, factor=dyn.factor)
+        return solver, (lambda t, y, args: dyn.implicit_rhs(t, y))
     if dyn.algebraic:
         raise SceneError(
             f"method {options.method!r} integrates ODEs only; this film's model is "
@@ -260,7 +258,7 @@ def _solver_for(dyn, options: SolverOptions):
     )
     # Constant mass matrix: inverted once per solve, never per step.
     mass_inverse = jnp.linalg.inv(mass)
-    return solver, (lambda t, y, args: mass_inverse @ dyn.implicit_rhs(t, y)), False
+    return solver, (lambda t, y, args: mass_inverse @ dyn.implicit_rhs(t, y))
 
 
 @functools.partial(jax.jit, static_argnames=("grid", "options"))
@@ -269,7 +267,7 @@ def _simulate(scene: Scene, ts, grid: RadialGrid, options: SolverOptions) -> Sol
     ts_hat = ts / scales.time
     floor = options.min_gap_m / scales.gap
 
-    solver, vector_field, saves_at_steps = _solver_for(dyn, options)
+    solver, vector_field = _solver_for(dyn, options)
 
     def above_floor(t, y, args, **kwargs):
         # A float condition, so the stop time is located by a root find, not a step end.
@@ -279,8 +277,6 @@ def _simulate(scene: Scene, ts, grid: RadialGrid, options: SolverOptions) -> Sol
     controller = diffrax.PIDController(
         rtol=options.rtol, atol=options.atol, pcoeff=options.pcoeff,
         icoeff=options.icoeff, jump_ts=jump_ts,
-        # Rodas5P's dense output is linear: make every save time a step end.
-        step_ts=jax.lax.stop_gradient(ts_hat) if saves_at_steps else None,
     )
     adjoint = (diffrax.ForwardMode() if options.adjoint == "forward"
                else diffrax.RecursiveCheckpointAdjoint())

@@ -15,6 +15,7 @@ With the matched far field the boundary flux is the outer rigid-Reynolds one,
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from ._grid import RadialGrid
@@ -65,18 +66,69 @@ def boundary_flux(grid: RadialGrid, h, p, g=1.0):
 
 
 def operator_matrix(grid: RadialGrid, h, g=1.0):
-    """The matrix A(h) with ``gap_rate(h, p) = A(h) @ p_free``, shape (N_free, N_free)."""
+    """The matrix A(h) with ``gap_rate(h, p) = A(h) @ p_free``, shape (N_free, N_free).
+
+    Written as one elementwise expression of row and column indices (not three
+    ``jnp.diag`` scatters) so that XLA fuses it with whatever the caller adds to it.
+    """
     cond = face_conductance(grid, h)
     lower = jnp.concatenate([jnp.zeros((1,)), cond])  # coefficient of p_{i-1} in row i
     upper = jnp.concatenate([cond, jnp.zeros((1,))])  # coefficient of p_{i+1} in row i
     diag = -(lower + upper)
     if grid.far_field == "matched":
         diag = diag.at[-1].add(-boundary_conductance(grid, h, g))
-    area = grid.cell_area
     m = grid.n_free
-    a = (
-        jnp.diag(diag[:m] / area[:m])
-        + jnp.diag(upper[: m - 1] / area[: m - 1], 1)
-        + jnp.diag(lower[1:m] / area[1:m], -1)
-    )
-    return a
+    area = grid.cell_area[:m]
+    lower, upper, diag = lower[:m, None] / area[:, None], upper[:m, None] / area[:, None], \
+        diag[:m, None] / area[:, None]
+    i = jax.lax.broadcasted_iota(jnp.int32, (m, m), 0)
+    j = jax.lax.broadcasted_iota(jnp.int32, (m, m), 1)
+    return jnp.where(i == j, diag,
+                     jnp.where(j == i + 1, upper, jnp.where(j == i - 1, lower, 0.0)))
+
+
+# ------------------------------------------------------------- d(gap rate)/dh, banded
+#
+# Cell i's rate depends on h at nodes i-1, i, i+1 only, so d(gap_rate)/dh is tridiagonal.
+# Building it densely (N forward-mode tangents, then dense products with the N x N
+# compliance) cost as much as the LU itself; three colour-grouped tangents give it exactly,
+# and products with its three diagonals cost O(N) per column.
+
+
+def gap_rate_bands(grid: RadialGrid, h, p, g=1.0):
+    """``d gap_rate / dh`` as its diagonals, shape (3, N_free).
+
+    ``bands[k, i] = d rate_i / d h_{i+k-1}`` (zero where that node does not exist); h and
+    p have shape (N,). Exact: nodes three apart never share a row, so each of the three
+    tangents (seeded on every third node) reads off one entry per row.
+    """
+    m, n = grid.n_free, grid.n
+    nodes = jnp.arange(n)
+    seeds = jnp.stack([(nodes % 3 == k).astype(h.dtype) for k in range(3)])
+    _, columns = jax.vmap(
+        lambda s: jax.jvp(lambda hh: gap_rate(grid, hh, p, g), (h,), (s,)))(seeds)  # (3, m)
+    rows = jnp.arange(m)
+    bands = []
+    for offset in (-1, 0, 1):
+        col = rows + offset
+        valid = (col >= 0) & (col < n)
+        bands.append(jnp.where(valid, columns[col % 3, rows], 0.0))
+    return jnp.stack(bands)
+
+
+def band_matmul(bands, x):
+    """``D @ x`` for D given by ``gap_rate_bands`` (shape (3, m)); x has shape (n, ...)."""
+    m, n = bands.shape[1], x.shape[0]
+    pad = [(1, max(0, m + 1 - n))] + [(0, 0)] * (x.ndim - 1)
+    xp = jnp.pad(x, pad)
+    shape = (m,) + (1,) * (x.ndim - 1)
+    return sum(jnp.reshape(bands[k], shape) * xp[k: k + m] for k in range(3))
+
+
+def band_rmatmul(bands, u, n):
+    """``D^T @ u`` for D given by ``gap_rate_bands`` (shape (3, m)); u has shape (m,)."""
+    m = bands.shape[1]
+    out = jnp.zeros((m + 2,), u.dtype)
+    for k in range(3):
+        out = out.at[k: k + m].add(bands[k] * u)
+    return out[1: 1 + n]

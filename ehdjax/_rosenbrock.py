@@ -19,19 +19,29 @@ Transformed form (Hairer & Wanner II, IV.7 and VI.4), with W = M/(h gamma) - J:
 Coefficients: G. Steinebach, "Construction of Rosenbrock-Wanner method Rodas5P and
 numerical benchmarks within the Julia Differential Equations package", BIT 63, 27 (2023).
 
-The Jacobian is differentiated like everything else, so gradients (forward or reverse)
-are those of the discrete scheme and agree with finite differences.
+Stage solves are ``lax.custom_linear_solve``: the factorisation is never differentiated;
+a tangent (or cotangent) of a stage is one more solve with the same factors, its right-hand
+side built from the exact ``W`` as a matrix-free product (``M x / c`` minus a
+forward-mode product of the vector field). Gradients are still those of the discrete
+scheme (they agree with finite differences), but a tangent costs O(N^2) per stage instead
+of the O(N^3) of differentiating an LU.
+
+Dense output: Steinebach's continuous extension, order 4, built from the stages only
+(no M^-1, so it stays consistent on the algebraic rows of a differential-algebraic
+system; a Hermite interpolant, which needs dy/dt, does not), so save times need not be
+step ends:
+
+    y(t0 + theta h) = (1 - theta) y0 + theta (y1 + (1 - theta) (k1 + theta (k2 + theta k3))),
+    k_j = sum_i H_ji u_i.
 """
 
 from __future__ import annotations
 
-import abc
 from typing import ClassVar
-
-import equinox as eqx
 
 import diffrax
 import jax
+import jax.numpy as jnp
 
 _A = (
     (3.0,),
@@ -67,25 +77,73 @@ _M_SOL = (*_A[-1], 0.0)
 _M_ERR = (*_A[-1], 1.0)
 
 
-def dense_stage_solver(mass, f, t, y, c):
-    """Solve with ``W = M/c - df/dy`` by one dense LU (the generic choice)."""
+_H = (
+    (25.948786856663858, -2.5579724845846235, 10.433815404888879, -2.3679251022685204,
+     0.524948541321073, 1.1241088310450404, 0.4272876194431874, -0.17202221070155493),
+    (-9.91568850695171, -0.9689944594115154, 3.0438037242978453, -24.495224566215796,
+     20.176138334709044, 15.98066361424651, -6.789040303419874, -6.710236069923372),
+    (11.419903575922262, 2.8879645146136994, 72.92137995996029, 80.12511834622643,
+     -52.072871366152654, -59.78993625266729, -0.15582684282751913, 4.883087185713722),
+)
+
+
+def dense_factor(mass, f, t, y, c):
+    """Factor ``W = M/c - df/dy`` by one dense LU of a forward-mode Jacobian (the generic
+    choice; models with structure supply their own). Returns (solve, transpose solve)."""
     jac = jax.jacfwd(lambda yy: f(t, yy))(y)
-    lu = jax.scipy.linalg.lu_factor(mass / c - jac)
-    return lambda rhs: jax.scipy.linalg.lu_solve(lu, rhs)
+    lu = jax.scipy.linalg.lu_factor(jax.lax.stop_gradient(mass / c - jac))
+    return (lambda b: jax.scipy.linalg.lu_solve(lu, b),
+            lambda b: jax.scipy.linalg.lu_solve(lu, b, trans=1))
 
 
-class _AbstractRodas5P(diffrax.AbstractAdaptiveSolver):
+def _stage_solver(mass, f, t, y, c, factor):
+    """``b -> (M/c - J)^-1 b`` whose derivatives come from the exact operator, not from
+    the factorisation (see the module docstring)."""
+    solve, solve_t = factor(mass, f, t, y, c)
+
+    def matvec(x):
+        return mass @ x / c - jax.jvp(lambda yy: f(t, yy), (y,), (x,))[1]
+
+    return lambda b: jax.lax.custom_linear_solve(
+        matvec, b, solve=lambda _, rhs: solve(rhs),
+        transpose_solve=lambda _, rhs: solve_t(rhs))
+
+
+class Rodas5PInterpolation(diffrax.AbstractLocalInterpolation):
+    """Rodas5P's continuous extension on one step (order 4); ``k`` has shape (3, n)."""
+
+    t0: jax.Array
+    t1: jax.Array
+    y0: jax.Array
+    y1: jax.Array
+    k: jax.Array
+
+    def _at(self, t):
+        span = self.t1 - self.t0
+        theta = jnp.where(span == 0, 0.0, (t - self.t0) / jnp.where(span == 0, 1.0, span))
+        one = 1.0 - theta
+        k1, k2, k3 = self.k
+        return one * self.y0 + theta * (self.y1 + one * (k1 + theta * (k2 + theta * k3)))
+
+    def evaluate(self, t0, t1=None, left=True):
+        del left
+        if t1 is None:
+            return self._at(t0)
+        return self._at(t1) - self._at(t0)
+
+
+class Rodas5P(diffrax.AbstractAdaptiveSolver):
     """Rodas5P for ``M dy/dt = f(t, y)``: the ``ODETerm`` gives f, ``mass`` gives M.
 
-    ``_stage_solve(mass, f, t, y, c)`` returns a function solving ``(M/c - J) x = b``
-    with J = df/dy at (t, y): one dense LU, or a model's own structured solve.
+    M may be singular (differential-algebraic systems). ``factor(mass, f, t, y, c)``
+    factors ``M/c - J`` (J = df/dy at (t, y)) and returns (solve, transpose solve): one
+    dense LU by default, or a model's own structured factorisation.
     """
 
-    mass: eqx.AbstractVar[jax.Array]  # (n, n)
-
-    @abc.abstractmethod
-    def _stage_solve(self, mass, f, t, y, c): ...
+    mass: jax.Array  # (n, n)
+    factor: object = dense_factor
     term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar = Rodas5PInterpolation
 
     def order(self, terms):
         return 5
@@ -99,9 +157,6 @@ class _AbstractRodas5P(diffrax.AbstractAdaptiveSolver):
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
 
-    @abc.abstractmethod
-    def _dense_info(self, f, t1, y0, y1, f0, h) -> dict: ...
-
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del solver_state, made_jump
         h = t1 - t0
@@ -111,9 +166,9 @@ class _AbstractRodas5P(diffrax.AbstractAdaptiveSolver):
             return terms.vf(t, y, args)
 
         f0 = f(t0, y0)
-        f_t = jax.jacfwd(lambda t: f(t, y0))(t0)
+        f_t = jax.jvp(lambda t: f(t, y0), (t0,), (jnp.ones_like(t0),))[1]
         mass = self.mass.astype(dtype)
-        solve = self._stage_solve(mass, f, t0, y0, h * _GAMMA[0])
+        solve = _stage_solver(mass, f, t0, y0, h * _GAMMA[0], self.factor)
         stages = []
         for i in range(len(_ALPHA)):
             if i == 0:
@@ -126,25 +181,6 @@ class _AbstractRodas5P(diffrax.AbstractAdaptiveSolver):
             stages.append(solve(rhs))
         y1 = y0 + sum(m * u for m, u in zip(_M_SOL, stages) if m != 0.0)
         y_err = stages[-1]  # = sum (m - m^) u with m^ - m = e_8
-        dense_info = self._dense_info(f, t1, y0, y1, f0, h)
+        k = jnp.stack([sum(c * u for c, u in zip(row, stages)) for row in _H])
+        dense_info = dict(y0=y0, y1=y1, k=k)
         return y1, y_err, dense_info, None, diffrax.RESULTS.successful
-
-
-class Rodas5P(_AbstractRodas5P):
-    """Rodas5P for a possibly singular M (differential-algebraic systems).
-
-    Dense output is linear between steps, so save times must be step ends (a Hermite
-    interpolant needs dy/dt = M^-1 f, singular or ill-conditioned here: see
-    ``_integrate._solver_for``): pass them as the step
-    controller's ``step_ts``.
-    """
-
-    mass: jax.Array
-    stage_solver: object = dense_stage_solver  # (mass, f, t, y, c) -> solve
-    interpolation_cls: ClassVar = diffrax.LocalLinearInterpolation
-
-    def _stage_solve(self, mass, f, t, y, c):
-        return self.stage_solver(mass, f, t, y, c)
-
-    def _dense_info(self, f, t1, y0, y1, f0, h):
-        return dict(y0=y0, y1=y1)

@@ -28,6 +28,7 @@ import numpy as np
 
 from . import _lubrication as lub
 from ._grid import RadialGrid
+from ._rosenbrock import dense_factor
 from ._scales import Groups
 
 
@@ -99,6 +100,10 @@ class AbstractDynamics(eqx.Module):
 
     def min_gap(self, t, y):
         return jnp.min(self.fields(t, y).h)
+
+    def factor(self, mass, f, t, y, c):
+        """Factor ``M/c - df/dy`` at (t, y): (solve, transpose solve). Dense by default."""
+        return dense_factor(mass, f, t, y, c)
 
 
 class AbstractSolid(eqx.Module):
@@ -288,6 +293,26 @@ class ElasticDynamics(AbstractDynamics):
         h, x0, force = _spring_gap(self.grid, self.spring, self.groups, t, p, w)
         return Fields(h=h, p=_full(self.grid, p), w=w, x0=x0, force=force)
 
+    def factor(self, mass, f, t, p, c):
+        """LU of ``W = M/c - J`` with J assembled from its structure, not by N tangents:
+
+            J = kappa (A(h) + D (C + sigma 1 a^T)),   D = d(gap rate)/dh (tridiagonal),
+
+        since dh/dp = C + sigma 1 a^T. Costs O(N^2) besides the LU.
+        """
+        del f
+        grid, sigma = self.grid, self.spring.sigma
+        h, _, _ = _spring_gap(grid, self.spring, self.groups, t, p, self.compliance @ p)
+        kappa, g = self.groups.reynolds, self.groups.geometry
+        bands = kappa * lub.gap_rate_bands(grid, h, _full(grid, p), g)
+        a = jnp.asarray(force_weights(grid))
+        jac = (kappa * lub.operator_matrix(grid, h, g)
+               + lub.band_matmul(bands, self.compliance)
+               + sigma * jnp.outer(lub.band_matmul(bands, jnp.ones(grid.n)), a))
+        lu = jax.scipy.linalg.lu_factor(jax.lax.stop_gradient(mass / c - jac))
+        return (lambda b: jax.scipy.linalg.lu_solve(lu, b),
+                lambda b: jax.scipy.linalg.lu_solve(lu, b, trans=1))
+
 
 class ViscoelasticDynamics(AbstractDynamics):
     """State: (p at the free nodes, w at all nodes). A differential-algebraic system:
@@ -332,36 +357,47 @@ class ViscoelasticDynamics(AbstractDynamics):
         h, x0, force = _spring_gap(self.grid, self.spring, self.groups, t, p, w)
         return Fields(h=h, p=_full(self.grid, p), w=w, x0=x0, force=force)
 
-    def stage_solver(self, mass, f, t, y, c):
-        """Solve ``(M/c - J) [u; v] = [r1; r2]`` through the Schur complement of the
-        diagonal film block: one (N_free x N_free) LU instead of one of twice the size.
+    def factor(self, mass, f, t, y, c):
+        """Factor ``M/c - J`` through the Schur complement of the diagonal film block:
+        one (N_free x N_free) LU instead of one of twice the size.
 
-        With D = d(gap rate)/dh (banded), beta = tau/c + 1 and E the free-node selector:
-        v = (r2 + C u)/beta and
-        S u = r1 - (E/c - D) r2 / beta,  S = sigma 1 a^T (1/c - ...) - A - sigma (D 1) a^T
-                                              + (E/c - D) C / beta.
+        Blocks of W: W11 = sigma 1 a^T / c - kappa (A + sigma (D 1) a^T),
+        W12 = E/c - kappa D (D = d(gap rate)/dh, tridiagonal; E the free-node selector),
+        W21 = -C, W22 = beta I with beta = tau/c + 1. So v = (r2 + C u) / beta and
+        S u = r1 - W12 r2 / beta with S = W11 + W12 C / beta; transposed,
+        S^T u = r1 + C^T r2 / beta and v = (r2 - W12^T u) / beta.
         """
         del mass, f
         grid, sigma = self.grid, self.spring.sigma
-        m = grid.n_free
+        m, n = grid.n_free, grid.n
         p, w = y[:m], y[m:]
         a = jnp.asarray(force_weights(grid))
         h, _, _ = _spring_gap(grid, self.spring, self.groups, t, p, w)
         kappa, g = self.groups.reynolds, self.groups.geometry
-        p_full = _full(grid, p)
-        d = kappa * jax.jacfwd(lambda hh: lub.gap_rate(grid, hh, p_full, g))(h)  # (m, n)
-        a_op = kappa * lub.operator_matrix(grid, h, g)  # (m, m)
+        bands = kappa * lub.gap_rate_bands(grid, h, _full(grid, p), g)
         beta = self.tau / c + 1.0
-        e_over_c = jnp.eye(m, grid.n) / c
-        w12 = e_over_c - d  # (m, n)
-        s = (sigma * jnp.outer(jnp.ones(m) / c - d @ jnp.ones(grid.n), a) - a_op
-             + (w12 @ self.compliance) / beta)
-        lu = jax.scipy.linalg.lu_factor(s)
+        comp = self.compliance
+
+        def w12(x):  # (n, ...) -> (m, ...)
+            return x[:m] / c - lub.band_matmul(bands, x)
+
+        def w12_t(u):  # (m,) -> (n,)
+            return _full(grid, u) / c - lub.band_rmatmul(bands, u, n)
+
+        s = (sigma * jnp.outer(jnp.ones(m) / c - lub.band_matmul(bands, jnp.ones(n)), a)
+             - kappa * lub.operator_matrix(grid, h, g) + w12(comp) / beta)
+        lu = jax.scipy.linalg.lu_factor(jax.lax.stop_gradient(s))
+        beta, comp = jax.lax.stop_gradient(beta), jax.lax.stop_gradient(comp)
+        bands = jax.lax.stop_gradient(bands)
 
         def solve(rhs):
             r1, r2 = rhs[:m], rhs[m:]
-            u = jax.scipy.linalg.lu_solve(lu, r1 - w12 @ r2 / beta)
-            v = (r2 + self.compliance @ u) / beta
-            return jnp.concatenate([u, v])
+            u = jax.scipy.linalg.lu_solve(lu, r1 - w12(r2) / beta)
+            return jnp.concatenate([u, (r2 + comp @ u) / beta])
 
-        return solve
+        def solve_t(rhs):
+            r1, r2 = rhs[:m], rhs[m:]
+            u = jax.scipy.linalg.lu_solve(lu, r1 + comp.T @ r2 / beta, trans=1)
+            return jnp.concatenate([u, (r2 - w12_t(u)) / beta])
+
+        return solve, solve_t

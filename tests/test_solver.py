@@ -39,16 +39,11 @@ def test_discrete_volume_balance_of_the_operator(far_field):
     assert abs(lhs - rhs) < 1e-12 * float(jnp.sum(jnp.abs(area * dh)))
 
 
-@pytest.mark.parametrize("kind", ["elastic", "viscoelastic"])
-def test_volume_balance_along_a_run(kind):
-    # Fluid volume inside r_max changes by the time integral of the boundary flux.
-    # Trapezoid rule on saves spaced geometrically over the start-up transient (it
-    # lasts milliseconds), then every 0.01 s to 10 s: its error is ~1e-6 of the change;
-    # the solver tolerance 1e-9 keeps the time-stepping error below that.
-    solid = ej.HalfSpace(E, 0.5) if kind == "elastic" else ej.KelvinVoigt(ej.HalfSpace(E, 0.5), 1e5)
-    scene = _scene(solid)
-    ts = np.concatenate([[0.0], np.logspace(-5, -1, 200, endpoint=False), np.linspace(0.1, 10.0, 1000)])
-    sol = ej.simulate(scene, ts, GRID, ej.SolverOptions(rtol=1e-9, atol=1e-9))
+def _volume_balance_error(scene, ts, options):
+    """max |volume change - time integral of the boundary flux| / max |volume change|,
+    the integral by the trapezoid rule on the saves."""
+    sol = ej.simulate(scene, ts, GRID, options)
+    assert sol.finished, sol.message
     dyn, scales = build_dynamics(scene, GRID)
     h_hat = np.asarray(sol.h) / float(scales.gap)
     p_hat = np.asarray(sol.p) / float(scales.pressure)
@@ -59,7 +54,35 @@ def test_volume_balance_along_a_run(kind):
     t_hat = ts / float(scales.time)
     integral = np.concatenate([[0.0], np.cumsum(0.5 * (flux[1:] + flux[:-1]) * np.diff(t_hat))])
     change = volume - volume[0]
-    assert np.max(np.abs(change - integral)) < 1e-5 * np.max(np.abs(change))
+    return np.max(np.abs(change - integral)) / np.max(np.abs(change))
+
+
+# Saves spaced geometrically over the start-up transient (it lasts milliseconds), then
+# every 0.01 s to 10 s: the trapezoid rule's error is then ~1e-6 of the change.
+_BALANCE_TS = np.concatenate([[0.0], np.logspace(-5, -1, 200, endpoint=False),
+                              np.linspace(0.1, 10.0, 1000)])
+
+
+@pytest.mark.parametrize("kind", ["elastic", "viscoelastic"])
+def test_volume_balance_along_a_run(kind):
+    # Fluid volume inside r_max changes by the time integral of the boundary flux; the
+    # solver tolerance 1e-9 keeps the time-stepping error below the trapezoid's 1e-6.
+    solid = ej.HalfSpace(E, 0.5) if kind == "elastic" else ej.KelvinVoigt(ej.HalfSpace(E, 0.5), 1e5)
+    err = _volume_balance_error(_scene(solid), _BALANCE_TS, ej.SolverOptions(rtol=1e-9, atol=1e-9))
+    assert err < 1e-5
+
+
+def test_volume_balance_of_interpolated_saves_on_a_stiff_film():
+    # The saves fall between steps and come from Rodas5P's continuous extension. On a
+    # nearly rigid film with a soft spring the pressure is almost algebraic: an
+    # interpolant that needs dy/dt = M^-1 f (Hermite) broke this balance by 24 %; one
+    # built from the stages keeps it to the step error (default tolerance 1e-6). 1e-3
+    # separates the two by more than two decades.
+    scene = ej.Scene(fluid=ej.Fluid(0.2), sphere=ej.Sphere(0.0175),
+                     drive=ej.Drive(1.0, 137e-9, 2.5e-6), solid=ej.HalfSpace(1e9, 0.5))
+    sol = ej.simulate(scene, _BALANCE_TS, GRID)
+    assert int(sol.num_steps) < len(_BALANCE_TS) / 4  # most saves are interpolated
+    assert _volume_balance_error(scene, _BALANCE_TS, ej.SolverOptions()) < 1e-3
 
 
 def _h_center(scene, grid=GRID, ts=TS, **opts):
