@@ -8,6 +8,7 @@ solver's statistics and an explicit status.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 
@@ -173,10 +174,39 @@ def simulate(scene: Scene, ts, grid: RadialGrid | None = None,
     ts = _check_times(ts)
     if grid is None:
         grid = default_grid(scene)
-    sol = _simulate(scene, ts, grid, options)
+    with _checks_without_callbacks():
+        sol = _simulate(scene, ts, grid, options)
     if not isinstance(sol.p, jax.core.Tracer):
         _warn_outside_validity(scene, sol)
     return sol
+
+
+@contextlib.contextmanager
+def _checks_without_callbacks():
+    """Trace ehdjax's program with equinox's runtime checks in their callback-free form.
+
+    diffrax checks its inputs (save times inside [t0, t1], increasing, ...) with
+    ``eqx.error_if``, which by default compiles to host callbacks. A program with host
+    callbacks is never written to JAX's persistent compilation cache (every process
+    recompiled, ~3 s) and runs one device at a time on a multi-device CPU. ehdjax
+    validates those inputs itself before the solve, so while its own program is traced
+    the checks take equinox's ``nan`` form (a failed check poisons its array, which the
+    status then reports as a solver failure) instead. Only this trace is affected.
+    """
+    try:
+        import equinox._errors as errors
+    except ImportError:  # equinox moved its internals: keep its default behaviour
+        yield
+        return
+    old = getattr(errors, "EQX_ON_ERROR", None)
+    if old not in ("raise", "nan", "off", "breakpoint"):
+        yield
+        return
+    errors.EQX_ON_ERROR = "nan"
+    try:
+        yield
+    finally:
+        errors.EQX_ON_ERROR = old
 
 
 # The paper's small-strain bound for linear elasticity of the film.
@@ -243,7 +273,7 @@ def _solver_for(dyn, options: SolverOptions):
     """
     mass = dyn.mass_matrix()
     if options.method == "rodas5p":
-        solver = Rodas5P(mass=mass, factor=dyn.factor)
+        solver = Rodas5P(mass=mass, factor=dyn.factor, mass_matvec=dyn.mass_matvec)
         return solver, (lambda t, y, args: dyn.implicit_rhs(t, y))
     if dyn.algebraic:
         raise SceneError(
@@ -303,6 +333,9 @@ def _simulate(scene: Scene, ts, grid: RadialGrid, options: SolverOptions) -> Sol
     # diffrax fills save times past an early stop with inf; mark them instead.
     ys = sol.ys[0]
     valid = jnp.all(jnp.isfinite(ys), axis=1)
+    # A run that says it finished must have every save: anything else is a failure
+    # (a poisoned check, see _checks_without_callbacks), never silent NaN.
+    status = jnp.where((status == 0) & ~jnp.all(valid), 3, status)
     safe_ys = jnp.where(valid[:, None], ys, dyn.initial_state()[None, :])
     fields = jax.vmap(dyn.fields)(ts_hat, safe_ys)
 

@@ -74,7 +74,9 @@ _GAMMA = (0.21193756319429014, -0.42387512638858027, -0.3384627126235924,
 # Rodas5P is stiffly accurate: y1 is the last internal stage value plus u_7, and the
 # embedded solution adds u_8, so the error estimate is u_8 itself.
 _M_SOL = (*_A[-1], 0.0)
-_M_ERR = (*_A[-1], 1.0)
+# Square tables, row i the coefficients of stage i (zero beyond the diagonal).
+_A_FULL = tuple((0.0,) * 8 if i == 0 else _A[i - 1] + (0.0,) * (8 - i) for i in range(8))
+_C_FULL = tuple((0.0,) * 8 if i == 0 else _C[i - 1] + (0.0,) * (8 - i) for i in range(8))
 
 
 _H = (
@@ -96,13 +98,13 @@ def dense_factor(mass, f, t, y, c):
             lambda b: jax.scipy.linalg.lu_solve(lu, b, trans=1))
 
 
-def _stage_solver(mass, f, t, y, c, factor):
+def _stage_solver(mass, mass_matvec, f, t, y, c, factor):
     """``b -> (M/c - J)^-1 b`` whose derivatives come from the exact operator, not from
     the factorisation (see the module docstring)."""
     solve, solve_t = factor(mass, f, t, y, c)
 
     def matvec(x):
-        return mass @ x / c - jax.jvp(lambda yy: f(t, yy), (y,), (x,))[1]
+        return mass_matvec(x) / c - jax.jvp(lambda yy: f(t, yy), (y,), (x,))[1]
 
     return lambda b: jax.lax.custom_linear_solve(
         matvec, b, solve=lambda _, rhs: solve(rhs),
@@ -135,13 +137,15 @@ class Rodas5PInterpolation(diffrax.AbstractLocalInterpolation):
 class Rodas5P(diffrax.AbstractAdaptiveSolver):
     """Rodas5P for ``M dy/dt = f(t, y)``: the ``ODETerm`` gives f, ``mass`` gives M.
 
-    M may be singular (differential-algebraic systems). ``factor(mass, f, t, y, c)``
+    M may be singular (differential-algebraic systems); ``mass_matvec`` (default
+    ``mass @ x``) applies it. ``factor(mass, f, t, y, c)``
     factors ``M/c - J`` (J = df/dy at (t, y)) and returns (solve, transpose solve): one
     dense LU by default, or a model's own structured factorisation.
     """
 
     mass: jax.Array  # (n, n)
     factor: object = dense_factor
+    mass_matvec: object = None  # x -> M @ x, where M has structure worth using
     term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar = Rodas5PInterpolation
 
@@ -165,22 +169,23 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
         def f(t, y):
             return terms.vf(t, y, args)
 
-        f0 = f(t0, y0)
         f_t = jax.jvp(lambda t: f(t, y0), (t0,), (jnp.ones_like(t0),))[1]
         mass = self.mass.astype(dtype)
-        solve = _stage_solver(mass, f, t0, y0, h * _GAMMA[0], self.factor)
-        stages = []
-        for i in range(len(_ALPHA)):
-            if i == 0:
-                rhs = f0 + (_GAMMA[0] * h) * f_t
-            else:
-                y_i = y0 + sum(a * u for a, u in zip(_A[i - 1], stages))
-                rhs = (f(t0 + _ALPHA[i] * h, y_i)
-                       + mass @ sum((c / h) * u for c, u in zip(_C[i - 1], stages))
-                       + (_GAMMA[i] * h) * f_t)
-            stages.append(solve(rhs))
-        y1 = y0 + sum(m * u for m, u in zip(_M_SOL, stages) if m != 0.0)
+        mass_matvec = self.mass_matvec or (lambda x: mass @ x)
+        solve = _stage_solver(mass, mass_matvec, f, t0, y0, h * _GAMMA[0], self.factor)
+        a, c = jnp.asarray(_A_FULL, dtype), jnp.asarray(_C_FULL, dtype) / h
+        alpha, gamma = jnp.asarray(_ALPHA, dtype), jnp.asarray(_GAMMA, dtype)
+
+        # The stages as a loop, not unrolled: an eighth of the program to compile.
+        def stage(stages, i):
+            rhs = (f(t0 + alpha[i] * h, y0 + a[i] @ stages) + mass_matvec(c[i] @ stages)
+                   + (gamma[i] * h) * f_t)
+            return stages.at[i].set(solve(rhs)), None
+
+        stages, _ = jax.lax.scan(stage, jnp.zeros((len(_ALPHA),) + y0.shape, dtype),
+                                 jnp.arange(len(_ALPHA)))
+        y1 = y0 + jnp.asarray(_M_SOL, dtype) @ stages
         y_err = stages[-1]  # = sum (m - m^) u with m^ - m = e_8
-        k = jnp.stack([sum(c * u for c, u in zip(row, stages)) for row in _H])
+        k = jnp.asarray(_H, dtype) @ stages
         dense_info = dict(y0=y0, y1=y1, k=k)
         return y1, y_err, dense_info, None, diffrax.RESULTS.successful

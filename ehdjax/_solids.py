@@ -105,6 +105,10 @@ class AbstractDynamics(eqx.Module):
         """Factor ``M/c - df/dy`` at (t, y): (solve, transpose solve). Dense by default."""
         return dense_factor(mass, f, t, y, c)
 
+    def mass_matvec(self, x):
+        """``M @ x``; dense by default."""
+        return self.mass_matrix() @ x
+
 
 class AbstractSolid(eqx.Module):
     """A film model. ``dynamics(scales, groups, grid, spring)`` builds the coupled system."""
@@ -343,6 +347,13 @@ class ViscoelasticDynamics(AbstractDynamics):
             [self.spring.sigma * jnp.outer(jnp.ones(m), a), jnp.eye(m, n)], axis=1)
         bottom = jnp.concatenate([jnp.zeros((n, m)), self.tau * jnp.eye(n)], axis=1)
         return jnp.concatenate([top, bottom], axis=0)
+
+    def mass_matvec(self, x):
+        """``M @ [u; v] = [sigma (a . u) 1 + v_free; tau v]``: O(N), not a dense product."""
+        m = self.grid.n_free
+        u, v = x[:m], x[m:]
+        a = jnp.asarray(force_weights(self.grid))
+        return jnp.concatenate([self.spring.sigma * jnp.dot(a, u) + v[:m], self.tau * v])
 
     def implicit_rhs(self, t, y):
         m = self.grid.n_free

@@ -46,7 +46,8 @@ import numpy as np
 
 from ._config import require_x64
 from ._grid import RadialGrid, make_grid
-from ._integrate import STATUS_MESSAGES, Solution, SolverOptions, _check_times, _simulate
+from ._integrate import (STATUS_MESSAGES, Solution, SolverOptions, _check_times,
+                         _checks_without_callbacks, _simulate)
 from ._scene import Scene, SceneError
 
 __all__ = ["SweepResult", "sweep", "sweep_grid", "resolve_field", "SWEEP_MODES"]
@@ -434,12 +435,13 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
     lanes = vals.size
     n_dev = min(len(devices), lanes)
     static = dict(path=path, grid=grid, options=options, mode=mode)
-    if n_dev > 1:
-        sol = _sharded(scene, ts, vals, devices[:n_dev], static)
-    else:
-        with jax.default_device(devices[0]):
-            sol = _sweep_compiled(scene, ts, jnp.asarray(vals), **static)
-    sol = jax.block_until_ready(sol)
+    with _checks_without_callbacks():
+        if n_dev > 1:
+            sol = _sharded(scene, ts, vals, devices[:n_dev], static)
+        else:
+            with jax.default_device(devices[0]):
+                sol = _sweep_compiled(scene, ts, jnp.asarray(vals), **static)
+        sol = jax.block_until_ready(sol)
     velocities = np.broadcast_to(np.asarray(batched.drive.velocity, dtype=np.float64), (lanes,))
     host, dimple, h_inf, force = _observables(sol, velocities)
     result = SweepResult(

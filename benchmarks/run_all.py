@@ -1,0 +1,220 @@
+"""Regenerate every benchmark figure and table, then ``benchmarks/RESULTS.md``.
+
+    python benchmarks/run_all.py            # everything: about 40 minutes on 2 cores
+    python benchmarks/run_all.py --quick    # the scripts' short versions where they have one
+    python benchmarks/run_all.py --only pareto,fit
+    python benchmarks/run_all.py --results-only   # rewrite RESULTS.md from the JSON files
+
+Runs each script below in its own process, one after another (they time things: never
+two at once), stops at the first that fails, and writes ``benchmarks/RESULTS.md`` from
+``benchmarks/results/*.json`` with the machine and date each number came from.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import subprocess
+import sys
+import time
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+_ROOT = os.path.dirname(_HERE)
+_RESULTS = os.path.join(_HERE, "results")
+
+# name -> (script, full arguments, quick arguments); in the order they run.
+SCRIPTS = {
+    "forward": ("bench_forward.py", [], ["--quick"]),
+    "pareto": ("pareto.py", [], ["--quick"]),
+    "fit": ("bench_fit.py", [], []),
+    "sweep": ("bench_sweep.py", [], ["--quick"]),
+    "startup": ("bench_startup.py", [], ["--repeats", "1"]),
+    "stress": ("stress.py", [], []),
+    "paper_figures": ("paper_figures.py", [], []),
+    "thin_film": ("thin_film.py", [], ["--quick"]),
+    "layer_fit_bias": ("layer_fit_bias.py", [], []),
+}
+
+
+def run_scripts(names, quick) -> None:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS", "1"))
+    for name in names:
+        script, full, short = SCRIPTS[name]
+        cmd = [sys.executable, os.path.join(_HERE, script)] + (short if quick else full)
+        print(f"\n=== {name}: {' '.join(cmd[1:])}", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        done = subprocess.run(cmd, cwd=_ROOT, env=env)
+        print(f"=== {name}: exit {done.returncode} after {time.perf_counter() - t0:.0f} s",
+              file=sys.stderr, flush=True)
+        if done.returncode != 0:
+            raise SystemExit(f"run_all: {script} failed (exit {done.returncode})")
+
+
+def _load(stem):
+    path = os.path.join(_RESULTS, f"{stem}.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def _machine_line(m):
+    if not m:
+        return "machine not recorded"
+    if "processor" in m:
+        return (f"{m.get('date', '?')}, {m.get('processor', '?')}, {m.get('cpu_count', '?')} "
+                f"cores, jax {m.get('jax', '?')}, load average at start "
+                f"{', '.join(f'{x:.1f}' for x in m.get('load_average_at_start', []))}")
+    return f"{m.get('date', '?')}, {m.get('machine', '?')}, {m.get('cpus', '?')} cores, jax {m.get('jax', '?')}"
+
+
+def write_results_md() -> str:
+    lines = ["# Benchmark results", "",
+             "Written by `python benchmarks/run_all.py` (`--results-only` rewrites this file "
+             "from `benchmarks/results/*.json`). Every number below is from the JSON file "
+             "named with it; each section says the machine and date it was measured on and "
+             "the command that reproduces it. Times are medians of repeats within one run "
+             "of one script; ratios compare things measured side by side in that run.", ""]
+
+    fwd = _load("forward")
+    if fwd:
+        h = fwd["headline"]
+        lines += ["## Forward solve against scipy (`python benchmarks/bench_forward.py`)", "",
+                  f"Measured {_machine_line(fwd['machine'])}. Paper scene, N = 201, 0-60 s saved "
+                  "every 0.5 s; error = max over t of |h(0,t) - h_ref(0,t)| (time integration "
+                  "only: both solve the same discretisation).", "",
+                  "| solver | settings | median s | error nm |", "|---|---|---|---|"]
+        for key in ("ehdjax", "scipy"):
+            r = h.get(key)
+            if r:
+                lines.append(f"| {r['solver']} {r['method']} | rtol {r['rtol']:.0e} atol "
+                             f"{r['atol']:.0e} | {r['median_s']:.4f} | {r['err_nm']:.3f} |")
+        if h.get("ratio_ehdjax_over_scipy"):
+            lines += ["", f"Fastest runs reaching 0.1 nm, re-timed interleaved: ehdjax / scipy BDF "
+                          f"= **{h['ratio_ehdjax_over_scipy']:.2f}** (target <= 0.5)."]
+        kv = fwd.get("kelvin_voigt")
+        if kv:
+            lines += ["", f"Kelvin-Voigt scene, default options: {kv['median_s']:.3f} s, "
+                          f"{kv['steps']} steps."]
+        lines.append("")
+
+    par = _load("pareto")
+    if par:
+        lines += ["## Error against run time (`python benchmarks/pareto.py`)", "",
+                  f"Measured {_machine_line(par['machine'])}. Error against a Richardson-"
+                  "extrapolated reference (N = 401/801, tolerance 1e-10): grid plus "
+                  "time-stepping error. Figure: `results/pareto.png`.", "",
+                  "Fastest configuration reaching 0.1 nm:", "",
+                  "| solid | solver | N | tol | median s | error nm |", "|---|---|---|---|---|---|"]
+        for key, r in par["headline"].items():
+            if isinstance(r, dict):
+                kind, solver = key.split("/")
+                lines.append(f"| {kind} | {solver} {r['method']} | {r['n']} | {r['rtol']:.0e} | "
+                             f"{r['median_s']:.4f} | {r['err_nm']:.3f} |")
+        ratio = par["headline"].get("elastic ratio ehdjax/scipy")
+        if ratio:
+            lines += ["", f"Elastic film, ehdjax / scipy at 0.1 nm (grid and tolerance both free): "
+                          f"**{ratio:.2f}**."]
+        d = par["default"]
+        lines += ["", f"Default (N = {d['n']}, tolerance {d['rtol']:g}):", "",
+                  "| solid | median s | error nm | force rel. error | steps |", "|---|---|---|---|---|"]
+        for r in par["rows"]:
+            if r["solver"] == "ehdjax" and r["n"] == d["n"] and r["rtol"] == d["rtol"]:
+                lines.append(f"| {r['solid']} | {r['median_s']:.4f} | {r['err_nm']:.3f} | "
+                             f"{r['force_rel_err']:.1e} | {r['steps']} |")
+        g = par["gradient"]
+        lines += ["", f"Gradient of a profile loss with respect to (log E, log eta_s), "
+                      f"Kelvin-Voigt, N = {g['n']} (reference at 1e-10 agrees with central "
+                      f"differences to {g['finite_difference_rel_diff']:.1e}):", "",
+                  "| tol | forward s | jacfwd s (x forward) | rel. error | grad s (x forward) | rel. error |",
+                  "|---|---|---|---|---|---|"]
+        for r in g["rows"]:
+            f, b = r["forward_mode"], r["reverse_mode"]
+            lines.append(f"| {r['rtol']:.0e} | {r['forward_median_s']:.4f} | {f['median_s']:.4f} "
+                         f"({f['cost_over_forward']:.2f}x) | {f['rel_err']:.1e} | "
+                         f"{b['median_s']:.4f} ({b['cost_over_forward']:.2f}x) | {b['rel_err']:.1e} |")
+        lines.append("")
+
+    fit = _load("fit")
+    if fit:
+        t = fit["timing_s"]
+        lines += ["## Fit (`python benchmarks/bench_fit.py`)", "",
+                  f"Measured {_machine_line(fit)}. {fit['n_points']} points, three runs, "
+                  f"Kelvin-Voigt, N = {fit['grid_n']}, E, eta_s and three h00 free.", "",
+                  f"- wall time **{fit['wall_time_s']:.1f} s** compile included (target <= 23 s): "
+                  f"start scan {t['start_scan']:.1f} s, compile and first evaluation "
+                  f"{t['compile_and_first_evaluation']:.1f} s, {fit['iterations']} iterations "
+                  f"{t['iterations']:.1f} s; one forward solve {fit['one_forward_solve_s_median']:.3f} s",
+                  f"- E = {fit['E_Pa']:.6g} Pa +- {100 * fit['E_rel_stderr']:.3f} % "
+                  f"({fit['E_error_in_stderr']:+.2f} standard errors from the truth), eta_s = "
+                  f"{fit['eta_s_Pa_s']:.6g} Pa s +- {100 * fit['eta_s_rel_stderr']:.2f} % "
+                  f"({fit['eta_s_error_in_stderr']:+.2f}); {fit['reason']}", ""]
+
+    sw = _load("sweep")
+    if sw:
+        lines += ["## Sweeps (`python benchmarks/bench_sweep.py`)", "",
+                  f"Measured {_machine_line(sw['machine'])}. Paper scene, 0-60 s, velocities "
+                  "50-400 nm/s; time relative to one solve at 137 nm/s on the same grid.", "",
+                  "| N | lanes | mode | median s | x one solve |", "|---|---|---|---|---|"]
+        for r in sw["rows"]:
+            lines.append(f"| {r['n']} | {r['lanes']} | {r['mode']} | {r['median_s']:.3f} | "
+                         f"{r['ratio_to_one_solve']:.1f} |")
+        shard = sw.get("sharded_2_cpu_devices")
+        if isinstance(shard, dict) and shard.get("rows"):
+            for r in shard["rows"]:
+                lines.append(f"| {r.get('n', '')} | {r.get('lanes', '')} | {r.get('mode', '')} "
+                             f"(2 CPU devices) | {r.get('median_s', float('nan')):.3f} | "
+                             f"{r.get('ratio_to_one_solve', float('nan')):.1f} |")
+        lines += ["", "Target: 16 lanes at most 8x one solve.", ""]
+
+    st = _load("startup")
+    if st:
+        lines += ["## Start-up (`python benchmarks/bench_startup.py`)", "",
+                  f"Measured {_machine_line(st['machine'])}. Fresh processes, paper scene, "
+                  "default grid and options.", "",
+                  f"- cold (empty compilation cache): {st['cold']['before_first_step_s']:.2f} s "
+                  "before the first step (target < 10 s)",
+                  f"- second process (warm persistent cache): "
+                  f"{st['warm_cache']['before_first_step_s']:.2f} s before the first step "
+                  f"(target < 2 s); importing JAX and ehdjax takes another "
+                  f"{st['warm_cache']['import_s']:.2f} s", ""]
+
+    lines += ["## Other results", "",
+              "- `benchmarks/STRESS.md`: extreme scenes (`python benchmarks/stress.py`).",
+              "- `docs/figures/`: the paper's figures (`python benchmarks/paper_figures.py`), the "
+              "thin film (`python benchmarks/thin_film.py`).",
+              "- `results/layer_fit_bias.json`: half-space fit of bonded-layer data "
+              "(`python benchmarks/layer_fit_bias.py`).", "",
+              f"_File written {datetime.date.today().isoformat()}._", ""]
+    text = "\n".join(lines)
+    with open(os.path.join(_HERE, "RESULTS.md"), "w") as f:
+        f.write(text)
+    return text
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="the scripts' short versions")
+    ap.add_argument("--only", default=None,
+                    help=f"comma-separated subset of: {', '.join(SCRIPTS)}")
+    ap.add_argument("--results-only", action="store_true",
+                    help="only rewrite RESULTS.md from the JSON files")
+    args = ap.parse_args(argv)
+    names = list(SCRIPTS)
+    if args.only:
+        names = [n.strip() for n in args.only.split(",") if n.strip()]
+        unknown = [n for n in names if n not in SCRIPTS]
+        if unknown:
+            ap.error(f"--only: unknown benchmark(s) {', '.join(unknown)}; "
+                     f"choose from {', '.join(SCRIPTS)}")
+    if not args.results_only:
+        run_scripts(names, args.quick)
+    write_results_md()
+    print(f"wrote {os.path.join(_HERE, 'RESULTS.md')}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
