@@ -216,6 +216,7 @@ def plot(result, path):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, axes = plt.subplots(1, 3, figsize=(17, 5.2))
     default_n, default_tol = result["default"]["n"], result["default"]["rtol"]
@@ -239,6 +240,8 @@ def plot(result, path):
         ax.axhline(TARGET_NM, color="gray", ls="--", lw=1)
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("run time per solve, s (median, compile excluded)")
         ax.set_ylabel("max_t |h(0,t) - h_ref(0,t)|, nm")
         ax.set_title(f"{kind} film, paper scene 0-60 s")

@@ -45,3 +45,17 @@ def configure_for_cli() -> None:
             jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
         except OSError:
             pass  # an unwritable home only costs compile time
+
+
+def use_every_cpu_core() -> None:
+    """Expose each CPU core as its own JAX device (for sweeps), unless the user chose.
+
+    A sweep shards its lanes over JAX devices; on a CPU JAX shows one device, and one
+    solve uses one core (single-threaded dense algebra), so a 2-core laptop would idle a
+    core. Effective only before JAX creates its CPU backend (at the first computation,
+    not at import), which is why the ``ehdjax sweep`` command calls it first thing.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        cores = os.cpu_count() or 1
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()

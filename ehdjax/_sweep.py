@@ -466,16 +466,18 @@ def _sharded(scene, ts, vals, devices, static) -> Solution:
     lane_values = jax.device_put(padded, sharding)
     shards = {shard.device: shard.data for shard in lane_values.addressable_shards}
 
-    # Dispatched one device after another; JAX's dispatch is asynchronous, so on GPUs the
-    # devices run at once. On CPU they do not overlap: the solver's programs hold host
-    # callbacks (equinox's runtime error checks), and the CPU client runs such programs
-    # inline in the dispatching thread (measured: 2 CPU devices took as long as 1).
-    # Running them from one thread per device did overlap them (1.8x on 2 cores) but
-    # deadlocked in vmap mode, where those callbacks run at every step.
+    # Dispatched one device after another; JAX's dispatch is asynchronous, so the devices
+    # run at once (on CPU too, one core each, now that the program holds no host
+    # callbacks: see _integrate._checks_without_callbacks). Except vmapped lanes on CPU:
+    # two such programs running at once hung (measured, jax 0.10.2), so each waits for
+    # the one before it.
+    serial = mesh.devices.flat[0].platform == "cpu" and static["mode"] == "vmap"
     parts = []
     for device in mesh.devices.flat:
         local_scene, local_ts = jax.device_put((scene, ts), device)
         parts.append(_sweep_compiled(local_scene, local_ts, shards[device], **static))
+        if serial:
+            jax.block_until_ready(parts[-1])
 
     def assemble(*xs):
         shape = (padded.size,) + xs[0].shape[1:]

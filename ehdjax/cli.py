@@ -134,8 +134,10 @@ def _join_negative_values(argv):
 
 def main(argv=None) -> int:
     args = _parser().parse_args(_join_negative_values(argv))
-    from ._config import configure_for_cli
+    from ._config import configure_for_cli, use_every_cpu_core
 
+    if args.command == "sweep":
+        use_every_cpu_core()  # lanes sharded one core each
     configure_for_cli()
     try:
         if args.command == "simulate":
