@@ -30,6 +30,7 @@ import platform
 import statistics
 import sys
 import time
+import warnings
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -44,6 +45,9 @@ jax.config.update("jax_enable_x64", True)
 
 import baseline_scipy  # noqa: E402
 import ehdjax  # noqa: E402
+
+# The small-strain warning fires on the paper scene after ~40 s; not what is measured here.
+warnings.simplefilter("ignore", ehdjax.ValidityWarning)
 
 TARGET_NM = 0.1
 N_NODES = 201

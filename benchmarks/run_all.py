@@ -161,12 +161,10 @@ def write_results_md() -> str:
         for r in sw["rows"]:
             lines.append(f"| {r['n']} | {r['lanes']} | {r['mode']} | {r['median_s']:.3f} | "
                          f"{r['ratio_to_one_solve']:.1f} |")
-        shard = sw.get("sharded_2_cpu_devices")
-        if isinstance(shard, dict) and shard.get("rows"):
-            for r in shard["rows"]:
-                lines.append(f"| {r.get('n', '')} | {r.get('lanes', '')} | {r.get('mode', '')} "
-                             f"(2 CPU devices) | {r.get('median_s', float('nan')):.3f} | "
-                             f"{r.get('ratio_to_one_solve', float('nan')):.1f} |")
+        shard = sw.get("sharded_2_cpu_devices") or []
+        for r in (shard if isinstance(shard, list) else []):
+            lines.append(f"| {r['n']} | {r['lanes']} | {r['mode']} (2 CPU devices, own one "
+                         f"solve) | {r['median_s']:.3f} | {r['ratio_to_one_solve']:.2f} |")
         lines += ["", "Target: 16 lanes at most 8x one solve.", ""]
 
     st = _load("startup")
