@@ -198,15 +198,21 @@ def _checks_without_callbacks():
     except ImportError:  # equinox moved its internals: keep its default behaviour
         yield
         return
-    old = getattr(errors, "EQX_ON_ERROR", None)
-    if old not in ("raise", "nan", "off", "breakpoint"):
+    names = ("EQX_ON_ERROR", "branched_error_if_impl_jit", "branched_error_if_impl")
+    if not all(hasattr(errors, name) for name in names):
         yield
         return
+    old_mode, old_jit = errors.EQX_ON_ERROR, errors.branched_error_if_impl_jit
+    # The jitted form caches its trace by argument shapes, not by mode: bypass it, so
+    # that neither an earlier trace elsewhere in the process leaks callbacks into ours
+    # nor ours leaks the nan form into anyone else's.
     errors.EQX_ON_ERROR = "nan"
+    errors.branched_error_if_impl_jit = errors.branched_error_if_impl
     try:
         yield
     finally:
-        errors.EQX_ON_ERROR = old
+        errors.EQX_ON_ERROR = old_mode
+        errors.branched_error_if_impl_jit = old_jit
 
 
 # The paper's small-strain bound for linear elasticity of the film.

@@ -203,3 +203,45 @@ def test_float32_mode_is_refused_with_instructions():
                          env={"JAX_ENABLE_X64": "0", "PATH": ""})
     assert out.returncode != 0
     assert "jax_enable_x64" in out.stderr and "Float32Error" in out.stderr
+
+
+def test_traced_program_holds_no_host_callbacks():
+    # A program with host callbacks is never written to JAX's persistent compilation
+    # cache, and CPU devices run such programs one at a time. diffrax's input checks
+    # (eqx.error_if) are callbacks by default; ehdjax traces them in their callback-free
+    # form. Fails if a callback creeps back in (a new check, a debug print).
+    from ehdjax._integrate import _checks_without_callbacks
+
+    scene = _scene(ej.KelvinVoigt(ej.HalfSpace(E, 0.5), 1e5))
+    with _checks_without_callbacks():
+        text = _simulate.lower(scene, jnp.asarray(TS), GRID, ej.SolverOptions()).as_text()
+    assert "callback" not in text.lower()
+    # ...and outside that context the same program does hold them, so the check above
+    # looks at the right thing.
+    plain = jax.jit(lambda s, t: _simulate.__wrapped__(s, t, GRID, ej.SolverOptions()))
+    assert "callback" in plain.lower(scene, jnp.asarray(TS)).as_text().lower()
+
+
+def test_rodas5p_continuous_extension_is_fourth_order():
+    # Prothero-Robinson y' = -lam (y - cos t) - sin t, exact y = cos t, on fixed steps,
+    # read between step ends (a third of the way in). The continuous extension has order
+    # 4, so halving the step cuts that error ~16x (step ends alone would be order 5);
+    # a wrong coefficient drops it to order 1-2. The band 11-24 allows the pre-asymptotic
+    # drift seen between h = 0.2 and 0.1.
+    import diffrax
+
+    from ehdjax._rosenbrock import Rodas5P
+
+    def rhs(t, y, args):
+        return -2.0 * (y - jnp.cos(t)) - jnp.sin(t)
+
+    def interior_error(h):
+        ts = jnp.arange(0.0, 2.0, h) + h / 3
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(rhs), Rodas5P(mass=jnp.eye(1)), t0=0.0, t1=2.0, dt0=h,
+            y0=jnp.ones(1), saveat=diffrax.SaveAt(ts=ts),
+            stepsize_controller=diffrax.ConstantStepSize())
+        return float(jnp.max(jnp.abs(sol.ys[:, 0] - jnp.cos(ts))))
+
+    ratio = interior_error(0.2) / interior_error(0.1)
+    assert 11.0 < ratio < 24.0, ratio
