@@ -1,9 +1,10 @@
 """The integrator: the scene's stiff ODE solved with diffrax, saved at the user's times.
 
 ``simulate(scene, ts)`` nondimensionalises the scene, builds the solid's dynamics on the
-grid, integrates with an implicit ESDIRK method (Kvaerno) under adaptive PID step
-control, stops at a minimum-gap floor, and returns a ``Solution`` in SI units with the
-solver's statistics and an explicit status.
+grid, integrates it with Rodas5P (``_rosenbrock``; diffrax's ESDIRK Kvaerno methods
+for the ODE forms on request) under adaptive PID step control, stops at a minimum-gap
+floor, and returns a ``Solution`` in SI units with the solver's statistics and an
+explicit status.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """A Rosenbrock (linearly implicit) diffrax solver for ``M dy/dt = f(t, y)``: Rodas5P.
 
 Why not diffrax's ESDIRK (Kvaerno) solvers here: they solve every implicit stage with
-Newton iterations, and on this dense N ~ 200 system a step cost ~3 ms against the 0.6 ms
-that one Jacobian and one LU take. A Rosenbrock method needs exactly one Jacobian, one
+Newton iterations on this dense N ~ 200 system, and were 1.5-20x slower at equal accuracy
+(``benchmarks/bench_forward.py``). A Rosenbrock method needs exactly one Jacobian, one
 LU factorisation and one triangular solve per stage per step, no iterations, and Rodas5P
 is stiffly accurate and L-stable (order 5, embedded order 4), suited to the singular-
 perturbation character of the EHD system near the rigid limit.

@@ -15,10 +15,12 @@ With several devices (``len(jax.devices()) > 1``) the lane axis is sharded over 
 same compiled sweep on its own shard (its block of lanes), dispatched asynchronously, with
 no communication between devices (each runs its own adaptive loops). The per-device
 solutions are assembled into global arrays sharded the same way
-(``jax.make_array_from_single_device_arrays``). On GPUs the devices are expected to run
-at once (not measured: this project's machine has no GPU); CPU devices
-(``--xla_force_host_platform_device_count``) run one after another (measured, see
-``_sharded``), so on a CPU sharding is correct but not faster.
+(``jax.make_array_from_single_device_arrays``). The devices run at once: CPU devices
+(``--xla_force_host_platform_device_count``, one per core) too, since the traced program
+holds no host callbacks (``_integrate._checks_without_callbacks``); measured, 16 lanes on
+2 CPU devices took 8.0x one solve against 16.1x on one (``map`` mode). Vmapped lanes on
+CPU devices run one device after another (two at once hung); on GPUs not measured (this
+project's machine has no GPU).
 
 Why not one partitioned program: XLA's automatic partitioning of the vmapped solve
 (``jit`` of sharded inputs) compiles, but its adaptive loops synchronise the devices
@@ -390,26 +392,24 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
     =======================  =======  =======  =======  =========
     grid, lanes               vmap     map      loop     one solve
     =======================  =======  =======  =======  =========
-    N = 241, 4 velocities     2.36 s   1.59 s   1.64 s   0.415 s
-    N = 241, 16 velocities    8.27 s   6.28 s   6.61 s   0.415 s
-    N = 81, 4 velocities      0.38 s   0.18 s   0.16 s   0.037 s
-    N = 81, 16 velocities     0.90 s   0.58 s   0.65 s   0.037 s
+    N = 241, 4 velocities     0.76 s   0.58 s   0.60 s   0.152 s
+    N = 241, 16 velocities    2.96 s   2.45 s   2.39 s   0.152 s
+    N = 81, 4 velocities      0.089 s  0.063 s  0.068 s  0.017 s
+    N = 81, 16 velocities     0.35 s   0.27 s   0.30 s   0.017 s
     =======================  =======  =======  =======  =========
 
-    ("loop": a Python loop of ``simulate``; "one solve": V = 137 nm/s.) ``lax.map`` was
-    1.3-2.1x faster than ``vmap`` in every case, and 5-11 % faster than the loop at 16 lanes
-    (level with it at 4, within the noise of this shared machine).
-    Why: the lanes take different numbers of steps (251-322 here) and a vmapped adaptive
+    ("loop": a Python loop of ``simulate``; "one solve": V = 137 nm/s; all on one
+    device.) ``lax.map`` was 1.2-1.4x faster than ``vmap``, and level with the loop.
+    Why: the lanes take different numbers of steps (80-128 here) and a vmapped adaptive
     loop runs in lockstep until its slowest lane ends; under vmap every ``lax.cond`` of
     the solver becomes a ``select`` that evaluates both branches; and on a CPU a batched
-    dense LU or Jacobian costs the same per lane as unbatched ones (LAPACK runs lane by
-    lane), so batching saves only the per-iteration overhead. ``map`` runs each lane's
-    own step sequence, like the loop, minus the per-call dispatch. Either way the work is
-    the lanes' total step count (16 velocities: 4432 steps, 17 times the 137 nm/s run's
-    260), so on one CPU core a 16-velocity sweep costs about 15x one solve: the target of
-    8x is missed. On an accelerator a batched step costs about one lane's step, so there
-    the lockstep waste is the cheaper side and "auto" picks "vmap" (not measured: this
-    project's machine has no GPU).
+    dense LU costs the same per lane as unbatched ones (LAPACK runs lane by lane), so
+    batching saves only the per-iteration overhead. ``map`` runs each lane's own step sequence, like
+    the loop, minus the per-call dispatch. On one device the work is the lanes' total
+    step count (16 velocities: 1726 steps, about 16 times the 137 nm/s run's 109), so a
+    16-velocity sweep costs about 16x one solve; over 2 CPU devices 8.0x. On an
+    accelerator a batched step costs about one lane's step, so there the lockstep waste
+    is the cheaper side and "auto" picks "vmap" (not measured: no GPU here).
 
     Returns:
         a ``SweepResult``; ``result.solution`` is the batched ``Solution``.
