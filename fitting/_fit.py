@@ -22,6 +22,7 @@ import numpy as np
 
 import ehdjax as ej
 from ehdjax._experiment import Experiment
+from ehdjax._integrate import _checks_without_callbacks
 from ehdjax._runs import grid_for, sampling_for
 from ehdjax._sampling import gap_at_points
 
@@ -331,7 +332,11 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     compiled = _evaluator(_Constants.of(experiment), layout, grid, options)
 
     def evaluate(theta):
-        return compiled(theta, batch, fixed_log_e, fixed_log_eta)
+        # The whole program, not only its simulate calls: derivative rules (the event's
+        # root find) are traced after those calls return. No callbacks, so the
+        # persistent cache can keep it.
+        with _checks_without_callbacks():
+            return compiled(theta, batch, fixed_log_e, fixed_log_eta)
 
     optimizer = levenberg_marquardt()
     opt_state = optimizer.init(theta)
@@ -437,7 +442,8 @@ def _scan_young_modulus(experiment, runs, batch, say) -> float:
     grid = grid_for(experiment, runs, n=61)
     candidates = np.log(np.logspace(3, 9, 13))
     losses = _scan_losses(_Constants.of(experiment), grid)
-    values = np.asarray(losses(jnp.asarray(candidates), batch))
+    with _checks_without_callbacks():
+        values = np.asarray(losses(jnp.asarray(candidates), batch))
     if not np.any(np.isfinite(values)):
         raise RuntimeError("no modulus between 1 kPa and 1 GPa could simulate these runs")
     best = int(np.nanargmin(np.where(np.isfinite(values), values, np.inf)))

@@ -1,6 +1,7 @@
 """Parameter inversion: recovery of known E and eta_s, honest error bars, the CLI."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -88,8 +89,14 @@ def test_fit_modulus_cli_on_example(tmp_path):
     out = tmp_path / "fit"
     cmd = [sys.executable, "-m", "fitting.cli", "--example", "--out", str(out), "--quiet",
            "--grid-n", "61"]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    cache = tmp_path / "jax-cache"
+    env = {**os.environ, "EHDJAX_CACHE_DIR": str(cache)}
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
     assert run.returncode == 0, run.stderr
+    # The command's compiled programs reach the persistent cache (JAX skips any program
+    # holding a host callback), so the next fit of this configuration skips compiling.
+    cached = {p.name.split("-")[0] for p in cache.iterdir()}
+    assert {"jit_evaluate", "jit_losses", "jit__simulate"} <= cached, cached
     payload = json.loads((out / "fit.json").read_text())
     for key in ("E_Pa", "E_Pa_stderr", "eta_s_Pa_s", "eta_s_Pa_s_stderr", "correlation",
                 "chi2_per_dof", "noise_nm", "h00_nm", "iterations", "converged",
