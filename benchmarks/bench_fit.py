@@ -10,8 +10,9 @@ Synthetic data: the paper's thick-film scene as a Kelvin-Voigt half-space (E = 1
 eta_s = 1.5e5 Pa s), runs at 69, 137 and 355 nm/s over 60 s, every 1 s, r = 0..200 um
 every 2 um, 1 nm Gaussian noise, made on the same grid the fit uses (so the benchmark
 measures the inversion, not the discretisation). Prints and writes
-``benchmarks/results/fit.json`` with the time split (compile, one forward solve, one
-residual+Jacobian evaluation, iterations) and the recovered values.
+``benchmarks/results/fit.json`` with the time split (start scan, compile with the first
+evaluation, iterations, the median of one residual+Jacobian evaluation of all runs, one
+forward solve) and the recovered values.
 """
 
 from __future__ import annotations

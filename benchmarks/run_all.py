@@ -146,7 +146,10 @@ def write_results_md() -> str:
                   f"- wall time **{fit['wall_time_s']:.1f} s** compile included (target <= 23 s): "
                   f"start scan {t['start_scan']:.1f} s, compile and first evaluation "
                   f"{t['compile_and_first_evaluation']:.1f} s, {fit['iterations']} iterations "
-                  f"{t['iterations']:.1f} s; one forward solve {fit['one_forward_solve_s_median']:.3f} s",
+                  f"{t['iterations']:.1f} s; one forward solve {fit['one_forward_solve_s_median']:.3f} s"
+                  + (f"; one evaluation of residuals and Jacobian (all runs, the gradient) "
+                     f"{t['evaluation_median_s']:.2f} s, {t['evaluations']} after the first"
+                     if "evaluation_median_s" in t else ""),
                   f"- E = {fit['E_Pa']:.6g} Pa +- {100 * fit['E_rel_stderr']:.3f} % "
                   f"({fit['E_error_in_stderr']:+.2f} standard errors from the truth), eta_s = "
                   f"{fit['eta_s_Pa_s']:.6g} Pa s +- {100 * fit['eta_s_rel_stderr']:.2f} % "

@@ -331,12 +331,17 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
 
     compiled = _evaluator(_Constants.of(experiment), layout, grid, options)
 
+    evaluation_times = []
+
     def evaluate(theta):
         # The whole program, not only its simulate calls: derivative rules (the event's
         # root find) are traced after those calls return. No callbacks, so the
         # persistent cache can keep it.
+        t_eval = time.perf_counter()
         with _checks_without_callbacks():
-            return compiled(theta, batch, fixed_log_e, fixed_log_eta)
+            out = jax.block_until_ready(compiled(theta, batch, fixed_log_e, fixed_log_eta))
+        evaluation_times.append(time.perf_counter() - t_eval)
+        return out
 
     optimizer = levenberg_marquardt()
     opt_state = optimizer.init(theta)
@@ -388,6 +393,10 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
                           "solver's noise here; tighten the solver tolerance (rtol)")
                 break
     timing["iterations"] = time.perf_counter() - t_iter
+    # Residuals and Jacobian of every run (the "gradient"), after the compiling call.
+    timing["evaluations"] = len(evaluation_times) - 1
+    if len(evaluation_times) > 1:
+        timing["evaluation_median_s"] = float(np.median(evaluation_times[1:]))
 
     return _summarise(evaluate, loss, experiment, runs, settings, layout, names, theta, res,
                       jac, batch,
