@@ -77,8 +77,9 @@ _M_SOL = (*_A[-1], 0.0)
 # Square tables, row i the coefficients of stage i (zero beyond the diagonal).
 _A_FULL = tuple((0.0,) * 8 if i == 0 else _A[i - 1] + (0.0,) * (8 - i) for i in range(8))
 _C_FULL = tuple((0.0,) * 8 if i == 0 else _C[i - 1] + (0.0,) * (8 - i) for i in range(8))
-
-
+# Continuous extension, k_j = sum_i H_ji u_i (Steinebach 2023, the same numbers as the
+# Rodas5P tableau of Julia's OrdinaryDiffEq); checked to be fourth order in
+# tests/test_solver.py.
 _H = (
     (25.948786856663858, -2.5579724845846235, 10.433815404888879, -2.3679251022685204,
      0.524948541321073, 1.1241088310450404, 0.4272876194431874, -0.17202221070155493),
