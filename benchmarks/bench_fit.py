@@ -18,10 +18,8 @@ forward solve) and the recovered values.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -40,6 +38,9 @@ import ehdjax as ej  # noqa: E402
 import fitting  # noqa: E402
 from ehdjax._experiment import write_profiles_csv  # noqa: E402
 from ehdjax._sampling import gap_at_points  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_forward import machine_info  # noqa: E402
 
 TRUE_E, TRUE_ETA = 1.08e6, 1.5e5
 RUNS = [(69.0, 2600.0), (137.0, 2500.0), (355.0, 2550.0)]  # nm/s, nm
@@ -106,8 +107,7 @@ def main(argv=None) -> int:
     e_rel = result.young_modulus_stderr_Pa / result.young_modulus_Pa
     eta_rel = result.solid_viscosity_stderr_Pa_s / result.solid_viscosity_Pa_s
     out = dict(
-        date=datetime.date.today().isoformat(), machine=platform.processor() or platform.machine(),
-        cpus=os.cpu_count(), jax=jax.__version__, grid_n=args.grid_n, n_points=n_points,
+        machine=machine_info(), grid_n=args.grid_n, n_points=n_points,
         E_Pa=result.young_modulus_Pa, E_rel_stderr=e_rel,
         E_error_in_stderr=(result.young_modulus_Pa - TRUE_E) / result.young_modulus_stderr_Pa,
         eta_s_Pa_s=result.solid_viscosity_Pa_s, eta_s_rel_stderr=eta_rel,

@@ -54,6 +54,7 @@ jax.config.update("jax_enable_x64", True)
 
 import baseline_scipy  # noqa: E402
 import ehdjax  # noqa: E402
+import bench_forward  # noqa: E402
 from bench_forward import machine_info  # noqa: E402
 
 T_END_S, DT_SAVE_S = 60.0, 0.5
@@ -73,14 +74,7 @@ def scene_of(kind, young_modulus=E_PA, solid_viscosity=ETA_PA_S):
 
 def timed(fn, repeats):
     """(first call s, median s, min s, last result); the first call includes compiling."""
-    t0 = time.perf_counter()
-    out = fn()
-    first = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
+    first, times, out = bench_forward.timed(fn, repeats)
     return first, statistics.median(times), min(times), out
 
 

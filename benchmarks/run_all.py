@@ -61,13 +61,12 @@ def _load(stem):
 
 
 def _machine_line(m):
+    """One line from ``bench_forward.machine_info()`` as the scripts record it."""
     if not m:
         return "machine not recorded"
-    if "processor" in m:
-        return (f"{m.get('date', '?')}, {m.get('processor', '?')}, {m.get('cpu_count', '?')} "
-                f"cores, jax {m.get('jax', '?')}, load average at start "
-                f"{', '.join(f'{x:.1f}' for x in m.get('load_average_at_start', []))}")
-    return f"{m.get('date', '?')}, {m.get('machine', '?')}, {m.get('cpus', '?')} cores, jax {m.get('jax', '?')}"
+    return (f"{m.get('date', '?')}, {m.get('processor', '?')}, {m.get('cpu_count', '?')} "
+            f"cores, jax {m.get('jax', '?')}, load average at start "
+            f"{', '.join(f'{x:.1f}' for x in m.get('load_average_at_start', []))}")
 
 
 def write_results_md() -> str:
@@ -141,7 +140,7 @@ def write_results_md() -> str:
     if fit:
         t = fit["timing_s"]
         lines += ["## Fit (`python benchmarks/bench_fit.py`)", "",
-                  f"Measured {_machine_line(fit)}. {fit['n_points']} points, three runs, "
+                  f"Measured {_machine_line(fit['machine'])}. {fit['n_points']} points, three runs, "
                   f"Kelvin-Voigt, N = {fit['grid_n']}, E, eta_s and three h00 free.", "",
                   f"- wall time **{fit['wall_time_s']:.1f} s** compile included (target <= 23 s): "
                   f"start scan {t['start_scan']:.1f} s, compile and first evaluation "

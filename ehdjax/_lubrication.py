@@ -79,12 +79,15 @@ def operator_matrix(grid: RadialGrid, h, g=1.0):
         diag = diag.at[-1].add(-boundary_conductance(grid, h, g))
     m = grid.n_free
     area = grid.cell_area[:m]
-    lower, upper, diag = lower[:m, None] / area[:, None], upper[:m, None] / area[:, None], \
-        diag[:m, None] / area[:, None]
+
+    def column(x):  # row i's coefficient, per unit cell area, shape (m, 1)
+        return (x[:m] / area)[:, None]
+
     i = jax.lax.broadcasted_iota(jnp.int32, (m, m), 0)
     j = jax.lax.broadcasted_iota(jnp.int32, (m, m), 1)
-    return jnp.where(i == j, diag,
-                     jnp.where(j == i + 1, upper, jnp.where(j == i - 1, lower, 0.0)))
+    return jnp.where(i == j, column(diag),
+                     jnp.where(j == i + 1, column(upper),
+                               jnp.where(j == i - 1, column(lower), 0.0)))
 
 
 # ------------------------------------------------------------- d(gap rate)/dh, banded

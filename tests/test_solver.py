@@ -39,11 +39,11 @@ def test_discrete_volume_balance_of_the_operator(far_field):
     assert abs(lhs - rhs) < 1e-12 * float(jnp.sum(jnp.abs(area * dh)))
 
 
-def _volume_balance_error(scene, ts, options):
+def _volume_balance_error(scene, sol):
     """max |volume change - time integral of the boundary flux| / max |volume change|,
-    the integral by the trapezoid rule on the saves."""
-    sol = ej.simulate(scene, ts, GRID, options)
+    the integral by the trapezoid rule on the saves of ``sol`` (a run of ``scene``)."""
     assert sol.finished, sol.message
+    ts = np.asarray(sol.ts)
     dyn, scales = build_dynamics(scene, GRID)
     h_hat = np.asarray(sol.h) / float(scales.gap)
     p_hat = np.asarray(sol.p) / float(scales.pressure)
@@ -68,8 +68,9 @@ def test_volume_balance_along_a_run(kind):
     # Fluid volume inside r_max changes by the time integral of the boundary flux; the
     # solver tolerance 1e-9 keeps the time-stepping error below the trapezoid's 1e-6.
     solid = ej.HalfSpace(E, 0.5) if kind == "elastic" else ej.KelvinVoigt(ej.HalfSpace(E, 0.5), 1e5)
-    err = _volume_balance_error(_scene(solid), _BALANCE_TS, ej.SolverOptions(rtol=1e-9, atol=1e-9))
-    assert err < 1e-5
+    scene = _scene(solid)
+    sol = ej.simulate(scene, _BALANCE_TS, GRID, ej.SolverOptions(rtol=1e-9, atol=1e-9))
+    assert _volume_balance_error(scene, sol) < 1e-5
 
 
 def test_volume_balance_of_interpolated_saves_on_a_stiff_film():
@@ -82,7 +83,7 @@ def test_volume_balance_of_interpolated_saves_on_a_stiff_film():
                      drive=ej.Drive(1.0, 137e-9, 2.5e-6), solid=ej.HalfSpace(1e9, 0.5))
     sol = ej.simulate(scene, _BALANCE_TS, GRID)
     assert int(sol.num_steps) < len(_BALANCE_TS) / 4  # most saves are interpolated
-    assert _volume_balance_error(scene, _BALANCE_TS, ej.SolverOptions()) < 1e-3
+    assert _volume_balance_error(scene, sol) < 1e-3
 
 
 def _h_center(scene, grid=GRID, ts=TS, **opts):
@@ -245,3 +246,36 @@ def test_rodas5p_continuous_extension_is_fourth_order():
 
     ratio = interior_error(0.2) / interior_error(0.1)
     assert 11.0 < ratio < 24.0, ratio
+
+
+@pytest.mark.parametrize("far_field", ["matched", "zero_pressure"])
+@pytest.mark.parametrize("kind", ["elastic", "viscoelastic"])
+def test_structured_stage_factorisation_matches_dense_jacobian(far_field, kind):
+    # The stage matrix W = M/c - df/dy is assembled from its structure (banded
+    # d(rate)/dh, Schur complement for Kelvin-Voigt), while derivatives use the exact
+    # matrix-free product. A wrong assembly would only lower Rodas5P's order, which
+    # converged-run tests can miss; compare with the dense forward-mode Jacobian
+    # directly, away from the initial state. Both are exact: round-off bound.
+    from ehdjax._rosenbrock import dense_factor
+
+    grid = ej.make_grid(n=31, far_field=far_field)
+    solid = ej.HalfSpace(E, 0.5) if kind == "elastic" else ej.KelvinVoigt(ej.HalfSpace(E, 0.5), 1e5)
+    dyn, _ = build_dynamics(_scene(solid), grid)
+    rng = np.random.default_rng(3)
+    y = jnp.asarray(rng.uniform(0.0, 0.3, dyn.initial_state().shape))
+    if far_field == "zero_pressure" and kind == "viscoelastic":
+        y = y.at[-1].set(0.0)
+    t, c = 0.4, 0.05
+
+    def f(tt, yy):
+        return dyn.implicit_rhs(tt, yy)
+
+    mass = dyn.mass_matrix()
+    b = jnp.asarray(rng.standard_normal(y.shape))
+    for k in range(2):  # solve, then transpose solve
+        got = dyn.factor(mass, f, t, y, c)[k](b)
+        want = dense_factor(mass, f, t, y, c)[k](b)
+        assert float(jnp.max(jnp.abs(got - want))) < 1e-9 * float(jnp.max(jnp.abs(want)))
+    x = jnp.asarray(rng.standard_normal(y.shape))
+    assert float(jnp.max(jnp.abs(dyn.mass_matvec(x) - mass @ x))) < 1e-12 * float(
+        jnp.max(jnp.abs(mass @ x)))
