@@ -18,7 +18,7 @@ solutions are assembled into global arrays sharded the same way
 (``jax.make_array_from_single_device_arrays``). The devices run at once: CPU devices
 (``--xla_force_host_platform_device_count``, one per core) too, since the traced program
 holds no host callbacks (``_integrate._checks_without_callbacks``); measured, 16 lanes on
-2 CPU devices took 8.0x one solve against 16.1x on one (``map`` mode). Vmapped lanes on
+2 CPU devices took 8.4x one solve against 16.6x on one (``map`` mode, N = 241). Vmapped lanes on
 CPU devices run one device after another (two at once hung); on GPUs not measured (this
 project's machine has no GPU).
 
@@ -392,14 +392,15 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
     =======================  =======  =======  =======  =========
     grid, lanes               vmap     map      loop     one solve
     =======================  =======  =======  =======  =========
-    N = 241, 4 velocities     0.76 s   0.58 s   0.60 s   0.152 s
-    N = 241, 16 velocities    2.96 s   2.45 s   2.39 s   0.152 s
-    N = 81, 4 velocities      0.089 s  0.063 s  0.068 s  0.017 s
-    N = 81, 16 velocities     0.35 s   0.27 s   0.30 s   0.017 s
+    N = 241, 4 velocities     0.71 s   0.58 s   0.58 s   0.141 s
+    N = 241, 16 velocities    2.86 s   2.34 s   2.27 s   0.141 s
+    N = 81, 4 velocities      0.089 s  0.067 s  0.067 s  0.017 s
+    N = 81, 16 velocities     0.33 s   0.24 s   0.27 s   0.017 s
     =======================  =======  =======  =======  =========
 
     ("loop": a Python loop of ``simulate``; "one solve": V = 137 nm/s; all on one
-    device.) ``lax.map`` was 1.2-1.4x faster than ``vmap``, and level with the loop.
+    device.) ``lax.map`` was 1.2-1.4x faster than ``vmap``, and level with the loop (within 3 %,
+    or 11 % faster at N = 81 with 16 lanes).
     Why: the lanes take different numbers of steps (80-128 here) and a vmapped adaptive
     loop runs in lockstep until its slowest lane ends; under vmap every ``lax.cond`` of
     the solver becomes a ``select`` that evaluates both branches; and on a CPU a batched
@@ -407,7 +408,7 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
     batching saves only the per-iteration overhead. ``map`` runs each lane's own step sequence, like
     the loop, minus the per-call dispatch. On one device the work is the lanes' total
     step count (16 velocities: 1726 steps, about 16 times the 137 nm/s run's 109), so a
-    16-velocity sweep costs about 16x one solve; over 2 CPU devices 8.0x. On an
+    16-velocity sweep costs about 15-17x one solve; over 2 CPU devices 8.0-8.4x. On an
     accelerator a batched step costs about one lane's step, so there the lockstep waste
     is the cheaper side and "auto" picks "vmap" (not measured: no GPU here).
 
