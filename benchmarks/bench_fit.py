@@ -1,6 +1,6 @@
 """Fit benchmark: E and eta_s (and three h00) from three runs, about 19,000 points.
 
-    python benchmarks/bench_fit.py [--grid-n 201] [--noise-nm 1.0]
+    python benchmarks/bench_fit.py [--grid-n 201] [--noise-nm 1.0] [--unroll-stages]
 
 The comparison point (from the issue): an independent scipy ``least_squares`` fit with
 finite-difference Jacobians on a numpy solver took about 70 s at N = 201 on this 2-core
@@ -27,6 +27,8 @@ import time
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._config
 
 import jax  # noqa: E402
 
@@ -83,12 +85,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--grid-n", type=int, default=201)
     ap.add_argument("--noise-nm", type=float, default=1.0)
+    ap.add_argument("--unroll-stages", action="store_true",
+                    help="FitSettings(unroll_stages=True): the solver's stages unrolled "
+                         "(writes fit_unrolled.json)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         experiment, n_points = make_data(Path(tmp), args.grid_n, args.noise_nm)
         print(f"data: {n_points} points in {time.perf_counter() - t0:.1f} s", flush=True)
-        settings = fitting.FitSettings(grid_n=args.grid_n)
+        settings = fitting.FitSettings(grid_n=args.grid_n, unroll_stages=args.unroll_stages)
         result = fitting.fit(experiment, settings,
                              progress=lambda s: print("  " + s, file=sys.stderr, flush=True))
         # Steady-state cost of one forward solve and one residual+Jacobian evaluation.
@@ -108,6 +113,7 @@ def main(argv=None) -> int:
     eta_rel = result.solid_viscosity_stderr_Pa_s / result.solid_viscosity_Pa_s
     out = dict(
         machine=machine_info(), grid_n=args.grid_n, n_points=n_points,
+        unroll_stages=args.unroll_stages,
         E_Pa=result.young_modulus_Pa, E_rel_stderr=e_rel,
         E_error_in_stderr=(result.young_modulus_Pa - TRUE_E) / result.young_modulus_stderr_Pa,
         eta_s_Pa_s=result.solid_viscosity_Pa_s, eta_s_rel_stderr=eta_rel,
@@ -119,7 +125,8 @@ def main(argv=None) -> int:
         one_forward_solve_s_median=statistics.median(forward),
         reference_scipy_least_squares_s=70.0,
     )
-    path = Path(__file__).parent / "results" / "fit.json"
+    path = Path(__file__).parent / "results" / (
+        "fit_unrolled.json" if args.unroll_stages else "fit.json")
     path.parent.mkdir(exist_ok=True)
     path.write_text(json.dumps(out, indent=2) + "\n")
     print(json.dumps(out, indent=2))

@@ -7,9 +7,14 @@ V = 137 nm/s, h00 = 2.5 um), 0..60 s saved every 0.5 s, grid ``ehdjax.make_grid(
 
     err = max over the save times of |h(0, t) - h_ref(0, t)|   (nm)
 
-with h_ref from ehdjax at rtol = atol = 1e-8 (Kvaerno5), itself checked against scipy at
+with h_ref from ehdjax at rtol = atol = 1e-10 (Rodas5P), itself checked against scipy at
 tight tolerance. Times are wall-clock seconds of one full solve (median of repeats, after
-a first call that for ehdjax includes the JIT compile and is reported apart).
+a first call that for ehdjax includes the JIT compile and is reported apart). ehdjax's
+Rodas5P runs with its stages unrolled (rows ``rodas5p``) and as a loop (``rodas5p-loop``,
+the default ``SolverOptions``). Like ehdjax's commands, the script runs XLA's CPU runtime
+on one thread (``PJRT_NPROC=1``) and OpenBLAS on one thread; the full run also times the
+fastest ehdjax configuration in fresh processes with XLA's default thread pool (the
+``threads`` record).
 
 Run from the repository root::
 
@@ -33,6 +38,8 @@ import time
 import warnings
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._config
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(_HERE))
@@ -75,6 +82,7 @@ def machine_info() -> dict:
         jax=jax.__version__, jax_backend=jax.default_backend(), diffrax=diffrax.__version__,
         numpy=np.__version__, scipy=scipy.__version__,
         openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
+        pjrt_nproc=os.environ.get("PJRT_NPROC"),
         load_average_at_start=os.getloadavg(),
     )
 
@@ -102,8 +110,10 @@ def ehdjax_row(scene, ts, grid, options, ref, repeats):
     first, times, sol = timed(lambda: run_ehdjax(scene, ts, grid, options), repeats)
     hc = np.asarray(sol.h_center)
     err = float(np.max(np.abs(hc - ref)) * 1e9) if sol.finished else float("nan")
+    loop = options.method == "rodas5p" and not options.unroll_stages
     return dict(
-        solver="ehdjax", method=options.method, rtol=options.rtol, atol=options.atol,
+        solver="ehdjax", method=options.method + ("-loop" if loop else ""),
+        unroll_stages=options.unroll_stages, rtol=options.rtol, atol=options.atol,
         default=(options == ehdjax.SolverOptions()),
         first_call_s=first, median_s=statistics.median(times), min_s=min(times),
         times_s=times, err_nm=err, steps=int(sol.num_steps),
@@ -129,6 +139,54 @@ def scipy_row(ts, method, rtol, atol, ref, repeats):
     )
 
 
+_THREADS_CHILD = r"""
+import json, os, statistics, sys, time, warnings
+sys.path.insert(0, sys.argv[1])
+import jax, numpy as np
+jax.config.update("jax_enable_x64", True)
+import ehdjax
+warnings.simplefilter("ignore", ehdjax.ValidityWarning)
+scene, grid = ehdjax.paper_scene(), ehdjax.make_grid(n=int(sys.argv[2]))
+ts = np.arange(0.0, float(sys.argv[3]) + 1e-9, float(sys.argv[4]))
+opts = ehdjax.SolverOptions(rtol=float(sys.argv[5]), atol=float(sys.argv[6]),
+                            unroll_stages=sys.argv[8] == "1")
+jax.block_until_ready(ehdjax.simulate(scene, ts, grid, opts))
+times = []
+for _ in range(int(sys.argv[7])):
+    t0 = time.perf_counter()
+    jax.block_until_ready(ehdjax.simulate(scene, ts, grid, opts))
+    times.append(time.perf_counter() - t0)
+print(json.dumps(dict(median_s=statistics.median(times), threads=os.environ.get("PJRT_NPROC"))))
+"""
+
+
+def thread_comparison(rtol, atol, unroll, repeats, rounds=3):
+    """One solve in fresh processes with XLA's CPU thread pool at one thread
+    (``PJRT_NPROC=1``, what ehdjax's commands set) and at its default (one per core),
+    alternately; the median of each process's median."""
+    import subprocess
+
+    root = os.path.dirname(_HERE)
+    out = {"1": [], "default": []}
+    for _ in range(rounds):
+        for key in out:
+            env = dict(os.environ)
+            env.pop("PJRT_NPROC", None)
+            if key == "1":
+                env["PJRT_NPROC"] = "1"
+            args = [sys.executable, "-c", _THREADS_CHILD, root, str(N_NODES), str(T_END_S),
+                    str(DT_SAVE_S), str(rtol), str(atol), str(max(repeats, 5)),
+                    "1" if unroll else "0"]
+            done = subprocess.run(args, env=env, capture_output=True, text=True, check=True)
+            out[key].append(json.loads(done.stdout.strip().splitlines()[-1])["median_s"])
+    return dict(rtol=rtol, atol=atol, unroll_stages=unroll, rounds=rounds,
+                one_thread_s=out["1"],
+                default_threads_s=out["default"],
+                one_thread_median_s=statistics.median(out["1"]),
+                default_threads_median_s=statistics.median(out["default"]),
+                cpu_count=os.cpu_count())
+
+
 def fastest(rows, solver):
     ok = [r for r in rows if r["solver"] == solver and r["err_nm"] <= TARGET_NM]
     return min(ok, key=lambda r: r["median_s"]) if ok else None
@@ -143,7 +201,7 @@ def label(row):
 def print_row(r):
     extra = (f"rej {r['rejected']:>4}" if r["solver"] == "ehdjax"
              else f"nlu {r['nlu']:>4} njev {r['njev']:>3}")
-    print(f"{r['solver']:<7}{r['method']:<9}{r['rtol']:>8.0e}{r['atol']:>8.0e}"
+    print(f"{r['solver']:<7}{r['method']:<13}{r['rtol']:>8.0e}{r['atol']:>8.0e}"
           f"{r['first_call_s']:>9.3f}{r['median_s']:>9.4f}{r['min_s']:>9.4f}"
           f"{r['err_nm']:>11.2e}{r['steps']:>7}  {extra}{'  (default)' if r['default'] else ''}",
           flush=True)
@@ -233,22 +291,26 @@ def main(argv=None):
               f"force rel. {v['max_rel_diff_force']:.1e}", flush=True)
 
     # 2. Tolerance sweeps.
+    # (method, tolerance, unroll_stages); "rodas5p-loop" rows: the stages as a loop.
     if args.quick:
-        ehd_cfgs = [("rodas5p", 1e-4), ("rodas5p", 1e-5), ("kvaerno3", 1e-3)]
+        ehd_cfgs = [("rodas5p", 1e-4, True), ("rodas5p", 1e-4, False), ("rodas5p", 1e-5, True),
+                    ("kvaerno3", 1e-3, False)]
         sp_cfgs = [("BDF", 1e-5, 1.0), ("BDF", 1e-6, 1.0), ("Radau", 1e-5, 1.0)]
     else:
         # 1e-3 extends the brief's 1e-4..1e-7: ehdjax's error is far below its tolerance,
         # so without it the fastest ehdjax run that meets the target is not bracketed.
-        ehd_cfgs = [(m, tol) for m in ("rodas5p", "kvaerno3", "kvaerno5")
-                    for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)]
+        ehd_cfgs = ([("rodas5p", tol, True) for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)]
+                    + [("rodas5p", tol, False) for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)]
+                    + [(m, tol, False) for m in ("kvaerno3", "kvaerno5")
+                       for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)])
         sp_cfgs = [(m, tol, fac) for m in ("BDF", "Radau")
                    for tol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8) for fac in (1.0, 1e-3)]
     print(f"\n{repeats} timed repeats per configuration; times in s; err in nm")
-    print(f"{'solver':<7}{'method':<9}{'rtol':>8}{'atol':>8}{'first':>9}{'median':>9}"
+    print(f"{'solver':<7}{'method':<13}{'rtol':>8}{'atol':>8}{'first':>9}{'median':>9}"
           f"{'min':>9}{'err_nm':>11}{'steps':>7}")
     rows = []
-    for method, tol in ehd_cfgs:
-        opts = ehdjax.SolverOptions(rtol=tol, atol=tol, method=method)
+    for method, tol, unroll in ehd_cfgs:
+        opts = ehdjax.SolverOptions(rtol=tol, atol=tol, method=method, unroll_stages=unroll)
         rows.append(ehdjax_row(scene, ts, grid, opts, ref, repeats))
         print_row(rows[-1])
     for method, tol, fac in sp_cfgs:
@@ -265,7 +327,8 @@ def main(argv=None):
     if best_e and best_s:
         # Re-time the two winners alternately, so that load from other processes hits both.
         opts = ehdjax.SolverOptions(rtol=best_e["rtol"], atol=best_e["atol"],
-                                    method=best_e["method"])
+                                    method=best_e["method"].removesuffix("-loop"),
+                                    unroll_stages=best_e["unroll_stages"])
         te, tsp = [], []
         for _ in range(2 * repeats):
             t0 = time.perf_counter()
@@ -285,6 +348,15 @@ def main(argv=None):
         print(f"  time ratio ehdjax / scipy = {ratio:.2f} (ratio of minima "
               f"{min(te) / min(tsp):.2f}): "
               f"{'ehdjax faster' if ratio < 1 else 'scipy faster'} by {max(ratio, 1 / ratio):.1f}x")
+
+    # 3b. XLA's CPU thread pool: one thread against one per core, fresh processes.
+    threads = None
+    if best_e and not args.quick:
+        threads = thread_comparison(best_e["rtol"], best_e["atol"], best_e["unroll_stages"],
+                                    repeats)
+        print(f"  one XLA CPU thread (PJRT_NPROC=1): {threads['one_thread_median_s']:.4f} s; "
+              f"XLA's default ({os.cpu_count()} threads): "
+              f"{threads['default_threads_median_s']:.4f} s")
 
     # 4. Kelvin-Voigt scene, default options, for information.
     kv_scene = ehdjax.paper_scene(
@@ -315,7 +387,7 @@ def main(argv=None):
         reference=dict(method="rodas5p", rtol=1e-10, atol=1e-10, steps=int(ref_sol.num_steps),
                        time_incl_compile_s=ref_time, h0_end_nm=float(ref[-1] * 1e9)),
         validation=validation, target_nm=TARGET_NM, rows=rows,
-        headline=headline,
+        headline=headline, threads=threads,
         kelvin_voigt=kv,
     )
     json_path = os.path.join(args.out, f"{stem}.json")

@@ -12,10 +12,12 @@ r_core = 2.0) and n = 81 (smaller). Compared, each in the same process:
 - ``map``:  ``sweep(..., mode="map")``, lanes in sequence inside one ``lax.map``;
 - ``loop``: a Python loop of ``ehdjax.simulate``, one call per velocity;
 - ``map_2dev``/``vmap_2dev``: the sweep sharded over 2 CPU devices
-  (``XLA_FLAGS=--xla_force_host_platform_device_count=2``, one per core), measured in a
-  subprocess because the flag must be set before JAX starts. The CPU client runs the
-  two devices' programs one after another (they hold host callbacks), so this row shows
-  the cost of sharding, not a speed-up; its ratio is to the subprocess's own one solve.
+  (``XLA_FLAGS=--xla_force_host_platform_device_count=2``, one per core, as
+  ``ehdjax sweep`` does), measured in a subprocess because the flag must be set before
+  JAX starts; its ratio is to the subprocess's own one solve. ``map`` programs run on
+  both devices at once (vmapped ones one after another, see ``ehdjax._sweep``). These
+  rows also record each device's total step count with the lanes dealt as the sweep
+  deals them (``deal_lanes``) and as contiguous blocks would have split them.
 
 Times are wall-clock seconds, median of the repeats after a first (compiling) call, which
 is reported apart; the repeats are interleaved (each round times every configuration
@@ -44,6 +46,8 @@ import warnings
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._config
+
 
 def _early_devices(argv) -> None:
     """``--devices N`` must reach XLA before JAX starts its CPU backend."""
@@ -66,7 +70,7 @@ jax.config.update("jax_enable_x64", True)
 
 import ehdjax  # noqa: E402
 from ehdjax._integrate import ValidityWarning  # noqa: E402
-from ehdjax._sweep import sweep, sweep_grid  # noqa: E402
+from ehdjax._sweep import deal_lanes, sweep, sweep_grid  # noqa: E402
 
 # The fast lanes exceed the small-strain bound (that is physics, not the benchmark's
 # business): keep the timing table readable.
@@ -96,6 +100,15 @@ def _steps(out):
     return [int(out.num_steps)], [int(out.status)]
 
 
+def device_loads(steps, values, n_dev):
+    """Each device's total steps: lanes dealt by ``deal_lanes`` and in contiguous blocks."""
+    steps = np.asarray(steps)
+    k = -(-steps.size // n_dev)
+    dealt = [int(steps[np.unique(lanes)].sum()) for lanes in deal_lanes(values, n_dev)]
+    blocks = [int(steps[d * k:(d + 1) * k].sum()) for d in range(n_dev)]
+    return dict(device_steps_dealt=dealt, device_steps_blocks=blocks)
+
+
 def measure(n, lane_counts, modes, repeats, with_loop=True):
     """Rows for one grid size.
 
@@ -121,10 +134,12 @@ def measure(n, lane_counts, modes, repeats, with_loop=True):
         out = fn()
         first = time.perf_counter() - t0
         steps, status = _steps(out)
+        extra = {}
         if hasattr(out, "n_devices") and out.n_devices > 1:
             mode = f"{mode}_{out.n_devices}dev"
+            extra = device_loads(steps, out.values, out.n_devices)
         rows.append(dict(n=n, lanes=lanes, mode=mode, first_call_s=first, times_s=[],
-                         steps=steps, status=status))
+                         steps=steps, status=status, **extra))
     for _ in range(repeats):
         for row, (_, _, fn) in zip(rows, configs):
             t0 = time.perf_counter()
@@ -147,9 +162,11 @@ def print_header():
 
 def print_row(r):
     s = r["steps"]
+    loads = (f"; per device {r['device_steps_dealt']} (contiguous blocks: "
+             f"{r['device_steps_blocks']})" if "device_steps_dealt" in r else "")
     print(f"{r['n']:>4}{r['lanes']:>6}  {r['mode']:<10}{r['first_call_s']:>9.2f}"
           f"{r['median_s']:>9.3f}{r['min_s']:>9.3f}{r['ratio_to_one_solve']:>8.2f}  "
-          f"{min(s)}-{max(s)}, {sum(s)}", flush=True)
+          f"{min(s)}-{max(s)}, {sum(s)}{loads}", flush=True)
 
 
 def machine_info() -> dict:

@@ -28,12 +28,19 @@ def require_x64() -> None:
 
 
 def configure_for_cli() -> None:
-    """Settings for the command-line programs: float64, one BLAS thread, compile cache.
+    """Settings for the command-line programs: float64, one thread, compile cache.
 
-    Threaded OpenBLAS made a 200x200 LU about 100x slower on a 2-core box, so dense
-    linear algebra runs single-threaded unless the user set the variable themselves.
+    Unless the user set them: dense linear algebra runs single-threaded
+    (``OPENBLAS_NUM_THREADS=1``: threaded OpenBLAS made a 200x200 LU about 100x slower
+    on a 2-core box), and so does XLA's CPU runtime (``PJRT_NPROC=1``, the size of its
+    intra-op thread pool, read when JAX starts its CPU backend). The solver's operations
+    are small (N ~ 200), and handing them between two threads cost more than it saved:
+    the paper scene solved in THREADS_ONE s on one thread against THREADS_DEF s on two
+    (``benchmarks/bench_forward.py``, its ``threads`` record). Sweeps still use every
+    core, one JAX device each (``use_every_cpu_core``).
     """
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("PJRT_NPROC", "1")
     jax.config.update("jax_enable_x64", True)
     cache = os.environ.get(
         "EHDJAX_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "ehdjax", "jax")

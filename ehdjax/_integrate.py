@@ -47,6 +47,16 @@ class SolverOptions:
         newton_factor: (Kvaerno only) the Newton tolerance is this times the step
             controller's: a looser root finder rejects fewer steps at no loss of accuracy.
         pcoeff, icoeff: PID step-size controller coefficients.
+        first_step: the first trial step, as a fraction of the drive time h00 / V (the
+            time the motor takes to close the initial gap). The run starts from rest,
+            where the pressure is still tiny, so a much smaller first step only costs
+            steps spent growing it; one too large is rejected and shrunk.
+        unroll_stages: (Rodas5P) the eight stages of a step as a loop (False, default:
+            the program compiles faster) or as straight-line code (True: each step is
+            faster, as the factors then stay in LAPACK's layout). Unroll when one
+            compiled solve runs many times, or the compilation cache is warm: the rows
+            ``rodas5p`` (unrolled) and ``rodas5p-loop`` of ``benchmarks/bench_forward.py``
+            give both costs.
         max_steps: step limit; reaching it is reported, never silently truncated.
         min_gap_m: the run stops when the minimum gap falls below this (m). Continuum
             lubrication stops holding at about a nanometre.
@@ -60,6 +70,8 @@ class SolverOptions:
     newton_factor: float = 10.0
     pcoeff: float = 0.3
     icoeff: float = 0.3
+    first_step: float = 1e-2
+    unroll_stages: bool = False
     max_steps: int = 20_000
     min_gap_m: float = 1e-9
     adjoint: str = "recursive"
@@ -71,7 +83,7 @@ class SolverOptions:
         if self.adjoint not in ("recursive", "forward"):
             raise ValueError(f"SolverOptions.adjoint must be 'recursive' or 'forward', "
                              f"got {self.adjoint!r}")
-        for name in ("rtol", "atol", "newton_factor", "min_gap_m"):
+        for name in ("rtol", "atol", "newton_factor", "first_step", "min_gap_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"SolverOptions.{name} must be positive, got {value!r}")
@@ -280,7 +292,8 @@ def _solver_for(dyn, options: SolverOptions):
     """
     mass = dyn.mass_matrix()
     if options.method == "rodas5p":
-        solver = Rodas5P(mass=mass, factor=dyn.factor, mass_matvec=dyn.mass_matvec)
+        solver = Rodas5P(mass=mass, factor=dyn.factor, mass_matvec=dyn.mass_matvec,
+                         unroll_stages=options.unroll_stages)
         return solver, (lambda t, y, args: dyn.implicit_rhs(t, y))
     if dyn.algebraic:
         raise SceneError(
@@ -322,7 +335,7 @@ def _simulate(scene: Scene, ts, grid: RadialGrid, options: SolverOptions) -> Sol
         solver,
         t0=0.0,
         t1=ts_hat[-1],
-        dt0=1e-4 * jnp.minimum(1.0, ts_hat[-1]),
+        dt0=options.first_step * jnp.minimum(1.0, ts_hat[-1]),
         y0=dyn.initial_state(),
         saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts_hat), diffrax.SubSaveAt(t1=True)]),
         stepsize_controller=controller,

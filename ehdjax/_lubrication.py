@@ -119,13 +119,27 @@ def gap_rate_bands(grid: RadialGrid, h, p, g=1.0):
     return jnp.stack(bands)
 
 
+def pad_rows(x, m):
+    """``x`` (shape (n, ...)) with one zero row above and zero rows below to m + 2 rows:
+    the operand of ``band_matmul_padded`` for a band of m rows."""
+    return jnp.pad(x, [(1, max(0, m + 1 - x.shape[0]))] + [(0, 0)] * (x.ndim - 1))
+
+
+def band_matmul_padded(bands, xp):
+    """``D @ x`` for D given by ``gap_rate_bands`` (shape (3, m)), xp = ``pad_rows(x, m)``.
+
+    Matrices that take part in every step's products are padded once per solve: padded
+    inside the step, the pad (which XLA does not move out of loops, as it grows the
+    array) costs a copy of the matrix every step.
+    """
+    m = bands.shape[1]
+    shape = (m,) + (1,) * (xp.ndim - 1)
+    return sum(jnp.reshape(bands[k], shape) * xp[k: k + m] for k in range(3))
+
+
 def band_matmul(bands, x):
     """``D @ x`` for D given by ``gap_rate_bands`` (shape (3, m)); x has shape (n, ...)."""
-    m, n = bands.shape[1], x.shape[0]
-    pad = [(1, max(0, m + 1 - n))] + [(0, 0)] * (x.ndim - 1)
-    xp = jnp.pad(x, pad)
-    shape = (m,) + (1,) * (x.ndim - 1)
-    return sum(jnp.reshape(bands[k], shape) * xp[k: k + m] for k in range(3))
+    return band_matmul_padded(bands, pad_rows(x, bands.shape[1]))
 
 
 def band_rmatmul(bands, u, n):

@@ -40,6 +40,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -90,13 +91,52 @@ _H = (
 )
 
 
+class LUFactors(eqx.Module):
+    """``P W = L U`` of a square matrix W, with the row permutation computed once.
+
+    ``jax.scipy.linalg.lu_solve`` turns LAPACK's pivots into a permutation on every
+    call, a sequential N-step loop; here it comes with the factorisation, and a solve is
+    a gather and two triangular solves. W is never differentiated.
+    """
+
+    lu: jax.Array  # (n, n): L below the diagonal (unit diagonal implied), U on and above
+    perm: jax.Array  # (n,) int: row i of P W is row perm[i] of W
+
+    @classmethod
+    def of(cls, w):
+        lu, _, perm = jax.lax.linalg.lu(jax.lax.stop_gradient(w))
+        return cls(lu, perm)
+
+    def solve(self, b):
+        """``W^-1 b`` for b of shape (n,)."""
+        x = jax.lax.linalg.triangular_solve(self.lu, b[self.perm][:, None], left_side=True,
+                                            lower=True, unit_diagonal=True)
+        return jax.lax.linalg.triangular_solve(self.lu, x, left_side=True, lower=False)[:, 0]
+
+    def solve_t(self, b):
+        """``W^-T b`` for b of shape (n,)."""
+        x = jax.lax.linalg.triangular_solve(self.lu, b[:, None], left_side=True,
+                                            lower=False, transpose_a=True)
+        x = jax.lax.linalg.triangular_solve(self.lu, x, left_side=True, lower=True,
+                                            unit_diagonal=True, transpose_a=True)[:, 0]
+        return jnp.zeros_like(x).at[self.perm].set(x)
+
+
 def dense_factor(mass, f, t, y, c):
     """Factor ``W = M/c - df/dy`` by one dense LU of a forward-mode Jacobian (the generic
     choice; models with structure supply their own). Returns (solve, transpose solve)."""
     jac = jax.jacfwd(lambda yy: f(t, yy))(y)
-    lu = jax.scipy.linalg.lu_factor(jax.lax.stop_gradient(mass / c - jac))
-    return (lambda b: jax.scipy.linalg.lu_solve(lu, b),
-            lambda b: jax.scipy.linalg.lu_solve(lu, b, trans=1))
+    lu = LUFactors.of(mass / c - jac)
+    return lu.solve, lu.solve_t
+
+
+def _combine(base, coeffs, vectors):
+    """``base + sum_j coeffs[j] vectors[j]`` over the nonzero coefficients (None if empty)."""
+    out = base
+    for coeff, vec in zip(coeffs, vectors):
+        if coeff != 0.0:
+            out = coeff * vec if out is None else out + coeff * vec
+    return out
 
 
 def _stage_solver(mass, mass_matvec, f, t, y, c, factor):
@@ -141,12 +181,15 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
     M may be singular (differential-algebraic systems); ``mass_matvec`` (default
     ``mass @ x``) applies it. ``factor(mass, f, t, y, c)``
     factors ``M/c - J`` (J = df/dy at (t, y)) and returns (solve, transpose solve): one
-    dense LU by default, or a model's own structured factorisation.
+    dense LU by default, or a model's own structured factorisation. ``unroll_stages``
+    writes the eight stages as straight-line code (faster steps) instead of a loop
+    (faster compile); see ``SolverOptions.unroll_stages``.
     """
 
     mass: jax.Array  # (n, n)
     factor: object = dense_factor
     mass_matvec: object = None  # x -> M @ x, where M has structure worth using
+    unroll_stages: bool = eqx.field(static=True, default=False)
     term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar = Rodas5PInterpolation
 
@@ -174,10 +217,40 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
         mass = self.mass.astype(dtype)
         mass_matvec = self.mass_matvec or (lambda x: mass @ x)
         solve = _stage_solver(mass, mass_matvec, f, t0, y0, h * _GAMMA[0], self.factor)
+        if self.unroll_stages:
+            stages = self._stages_unrolled(f, mass_matvec, t0, h, y0, f_t, solve)
+        else:
+            stages = self._stages_scanned(f, mass_matvec, t0, h, y0, f_t, solve)
+        y1 = _combine(y0, _M_SOL, stages)
+        y_err = stages[-1]  # = sum (m - m^) u with m^ - m = e_8
+        k = jnp.stack([_combine(None, row, stages) for row in _H])
+        dense_info = dict(y0=y0, y1=y1, k=k)
+        return y1, y_err, dense_info, None, diffrax.RESULTS.successful
+
+    @staticmethod
+    def _stages_unrolled(f, mass_matvec, t0, h, y0, f_t, solve):
+        """The eight stages as straight-line code, each summing only the tableau's
+        nonzero terms: the factors stay in the layout LAPACK gave them."""
+        stages = []
+        for i in range(len(_ALPHA)):
+            rhs = f(t0 + _ALPHA[i] * h, _combine(y0, _A_FULL[i][:i], stages))
+            c_i = _combine(None, _C_FULL[i][:i], stages)
+            if c_i is not None:
+                rhs = rhs + mass_matvec(c_i) / h
+            if _GAMMA[i] != 0.0:
+                rhs = rhs + (_GAMMA[i] * h) * f_t
+            stages.append(solve(rhs))
+        return stages
+
+    @staticmethod
+    def _stages_scanned(f, mass_matvec, t0, h, y0, f_t, solve):
+        """The eight stages as a ``lax.scan``: an eighth of the code to compile, but
+        the factors cross a loop boundary (XLA copies them into its default layout) and
+        every stage does dense 8-row products."""
+        dtype = y0.dtype
         a, c = jnp.asarray(_A_FULL, dtype), jnp.asarray(_C_FULL, dtype) / h
         alpha, gamma = jnp.asarray(_ALPHA, dtype), jnp.asarray(_GAMMA, dtype)
 
-        # The stages as a loop, not unrolled: an eighth of the program to compile.
         def stage(stages, i):
             rhs = (f(t0 + alpha[i] * h, y0 + a[i] @ stages) + mass_matvec(c[i] @ stages)
                    + (gamma[i] * h) * f_t)
@@ -185,8 +258,4 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
 
         stages, _ = jax.lax.scan(stage, jnp.zeros((len(_ALPHA),) + y0.shape, dtype),
                                  jnp.arange(len(_ALPHA)))
-        y1 = y0 + jnp.asarray(_M_SOL, dtype) @ stages
-        y_err = stages[-1]  # = sum (m - m^) u with m^ - m = e_8
-        k = jnp.asarray(_H, dtype) @ stages
-        dense_info = dict(y0=y0, y1=y1, k=k)
-        return y1, y_err, dense_info, None, diffrax.RESULTS.successful
+        return list(stages)

@@ -28,7 +28,7 @@ import numpy as np
 
 from . import _lubrication as lub
 from ._grid import RadialGrid
-from ._rosenbrock import dense_factor
+from ._rosenbrock import LUFactors, dense_factor
 from ._scales import Groups
 
 
@@ -128,8 +128,9 @@ class AbstractElastic(AbstractSolid):
         """Nondimensional compliance matrix C, shape (N, N_free): w = C @ p_free."""
 
     def dynamics(self, scales, groups, grid, spring):
-        return ElasticDynamics(grid=grid, spring=spring, groups=groups,
-                               compliance=self.compliance(scales, grid))
+        compliance = self.compliance(scales, grid)
+        return ElasticDynamics(grid=grid, spring=spring, groups=groups, compliance=compliance,
+                               padded_compliance=lub.pad_rows(compliance, grid.n_free))
 
 
 # --------------------------------------------------------------------------- models
@@ -193,9 +194,10 @@ class KelvinVoigt(AbstractSolid):
 
     def dynamics(self, scales, groups, grid, spring):
         tau = self.solid_viscosity / (self.elastic.young_modulus * scales.time)
+        compliance = self.elastic.compliance(scales, grid)
         return ViscoelasticDynamics(
-            grid=grid, spring=spring, groups=groups,
-            compliance=self.elastic.compliance(scales, grid), tau=tau,
+            grid=grid, spring=spring, groups=groups, compliance=compliance,
+            padded_compliance=lub.pad_rows(compliance, grid.n_free), tau=tau,
         )
 
 
@@ -278,6 +280,9 @@ class ElasticDynamics(AbstractDynamics):
     spring: Spring
     groups: Groups
     compliance: jax.Array  # (N, N_free)
+    # ``lub.pad_rows(compliance, N_free)``, shape (N_free + 2, N_free): built once per
+    # solve for the band products of every step's factorisation.
+    padded_compliance: jax.Array
     algebraic: ClassVar[bool] = False
 
     def initial_state(self):
@@ -287,6 +292,11 @@ class ElasticDynamics(AbstractDynamics):
         a = jnp.asarray(force_weights(self.grid))
         m = self.grid.n_free
         return self.compliance[:m] + self.spring.sigma * jnp.outer(jnp.ones(m), a)
+
+    def mass_matvec(self, x):
+        """``B @ x = C x + sigma (a . x) 1`` (C's rows at the free nodes)."""
+        a = jnp.asarray(force_weights(self.grid))
+        return (self.compliance @ x)[: self.grid.n_free] + self.spring.sigma * jnp.dot(a, x)
 
     def implicit_rhs(self, t, p):
         h, _, _ = _spring_gap(self.grid, self.spring, self.groups, t, p, self.compliance @ p)
@@ -302,20 +312,26 @@ class ElasticDynamics(AbstractDynamics):
 
             J = kappa (A(h) + D (C + sigma 1 a^T)),   D = d(gap rate)/dh (tridiagonal),
 
-        since dh/dp = C + sigma 1 a^T. Costs O(N^2) besides the LU.
+        since dh/dp = C + sigma 1 a^T = M. Costs O(N^2) besides the LU. M and D C are
+        read from the padded compliance, not from ``mass`` and C: XLA gives each array
+        one layout for a whole solve, and C's products in the stages want it row-major
+        while this sum, written in LAPACK's column-major order, wanted it transposed
+        (a transposing copy of C every step, measured in XLA's profile of a solve).
         """
-        del f
+        del mass, f
         grid, sigma = self.grid, self.spring.sigma
+        m = grid.n_free
         h, _, _ = _spring_gap(grid, self.spring, self.groups, t, p, self.compliance @ p)
         kappa, g = self.groups.reynolds, self.groups.geometry
         bands = kappa * lub.gap_rate_bands(grid, h, _full(grid, p), g)
         a = jnp.asarray(force_weights(grid))
-        jac = (kappa * lub.operator_matrix(grid, h, g)
-               + lub.band_matmul(bands, self.compliance)
-               + sigma * jnp.outer(lub.band_matmul(bands, jnp.ones(grid.n)), a))
-        lu = jax.scipy.linalg.lu_factor(jax.lax.stop_gradient(mass / c - jac))
-        return (lambda b: jax.scipy.linalg.lu_solve(lu, b),
-                lambda b: jax.scipy.linalg.lu_solve(lu, b, trans=1))
+        cp = self.padded_compliance
+        w = ((cp[1: m + 1] + sigma * a[None, :]) / c
+             - kappa * lub.operator_matrix(grid, h, g)
+             - lub.band_matmul_padded(bands, cp)
+             - sigma * jnp.outer(lub.band_matmul(bands, jnp.ones(grid.n)), a))
+        lu = LUFactors.of(w)
+        return lu.solve, lu.solve_t
 
 
 class ViscoelasticDynamics(AbstractDynamics):
@@ -333,6 +349,7 @@ class ViscoelasticDynamics(AbstractDynamics):
     spring: Spring
     groups: Groups
     compliance: jax.Array  # (N, N_free)
+    padded_compliance: jax.Array  # lub.pad_rows(compliance, N_free), see ElasticDynamics
     tau: jax.Array
     algebraic: ClassVar[bool] = True
 
@@ -392,23 +409,26 @@ class ViscoelasticDynamics(AbstractDynamics):
         def w12(x):  # (n, ...) -> (m, ...)
             return x[:m] / c - lub.band_matmul(bands, x)
 
+        cp = self.padded_compliance
+        w12_comp = cp[1: m + 1] / c - lub.band_matmul_padded(bands, cp)  # w12(comp)
+
         def w12_t(u):  # (m,) -> (n,)
             return _full(grid, u) / c - lub.band_rmatmul(bands, u, n)
 
         s = (sigma * jnp.outer(jnp.ones(m) / c - lub.band_matmul(bands, jnp.ones(n)), a)
-             - kappa * lub.operator_matrix(grid, h, g) + w12(comp) / beta)
-        lu = jax.scipy.linalg.lu_factor(jax.lax.stop_gradient(s))
+             - kappa * lub.operator_matrix(grid, h, g) + w12_comp / beta)
+        lu = LUFactors.of(s)
         beta, comp = jax.lax.stop_gradient(beta), jax.lax.stop_gradient(comp)
         bands = jax.lax.stop_gradient(bands)
 
         def solve(rhs):
             r1, r2 = rhs[:m], rhs[m:]
-            u = jax.scipy.linalg.lu_solve(lu, r1 - w12(r2) / beta)
+            u = lu.solve(r1 - w12(r2) / beta)
             return jnp.concatenate([u, (r2 + comp @ u) / beta])
 
         def solve_t(rhs):
             r1, r2 = rhs[:m], rhs[m:]
-            u = jax.scipy.linalg.lu_solve(lu, r1 + comp.T @ r2 / beta, trans=1)
+            u = lu.solve_t(r1 + comp.T @ r2 / beta)
             return jnp.concatenate([u, (r2 - w12_t(u)) / beta])
 
         return solve, solve_t

@@ -8,14 +8,13 @@ observables in a ``SweepResult``. The solver runs with ``throw=False``, so each 
 carries its own status: a lane that reaches the minimum-gap floor (status 1) stops there
 and the others run on. New values of the same count never recompile.
 
-With several devices (``len(jax.devices()) > 1``) the lane axis is sharded over a 1-D
-``jax.sharding.Mesh`` ("lanes"): the values are padded to a multiple of the device count
-(with copies of the last value, dropped again afterwards) and placed with
-``jax.device_put(values, NamedSharding(mesh, P("lanes")))``; each device then runs the
-same compiled sweep on its own shard (its block of lanes), dispatched asynchronously, with
-no communication between devices (each runs its own adaptive loops). The per-device
-solutions are assembled into global arrays sharded the same way
-(``jax.make_array_from_single_device_arrays``). The devices run at once: CPU devices
+With several devices (``len(jax.devices()) > 1``) the lanes are dealt to the devices so
+that each gets an even share of the work (``deal_lanes``: sorted by value, dealt in a
+snake), and each device runs the same compiled sweep on its own lanes, dispatched
+asynchronously, with no communication between devices (each runs its own adaptive
+loops). The solutions come back in the lanes' order as global arrays sharded over a 1-D
+``jax.sharding.Mesh`` ("lanes", padded to a multiple of the device count with copies of
+the last lane, dropped again afterwards). The devices run at once: CPU devices
 (``--xla_force_host_platform_device_count``, one per core) too, since the traced program
 holds no host callbacks (``_integrate._checks_without_callbacks``); measured, 16 lanes on
 2 CPU devices took 8.4x one solve against 16.6x on one (``map`` mode, N = 241). Vmapped lanes on
@@ -455,36 +454,59 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
     return result
 
 
+def deal_lanes(values: np.ndarray, n_dev: int) -> np.ndarray:
+    """Lane indices for each device, shape (n_dev, k): balanced for a monotone cost.
+
+    A lane's cost (its step count) tends to grow or shrink steadily with the swept value
+    (16 velocities from 50 to 400 nm/s: 83 to 122 steps), so contiguous blocks would give
+    one device the expensive end (774 against 933 steps). The lanes are therefore sorted
+    by value and dealt in a snake, 0, 1, ..., n-1, n-1, ..., 0, 0, 1, ... (852 against
+    855 there). Devices short of k lanes repeat their own last one.
+    """
+    order = np.argsort(np.asarray(values), kind="stable")
+    per = [[] for _ in range(n_dev)]
+    for rank, lane in enumerate(order):
+        turn, pos = divmod(rank, n_dev)
+        per[pos if turn % 2 == 0 else n_dev - 1 - pos].append(int(lane))
+    k = max(len(p) for p in per)
+    return np.asarray([p + p[-1:] * (k - len(p)) for p in per], dtype=np.int64)
+
+
 def _sharded(scene, ts, vals, devices, static) -> Solution:
-    """The lanes sharded over ``devices``: one shard and one program per device."""
+    """The lanes over ``devices``: one program per device on its dealt lanes, the results
+    put back in the lanes' order and sharded over a 1-D mesh ("lanes")."""
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     lanes = vals.size
     n_dev = len(devices)
-    mesh = Mesh(np.asarray(devices), ("lanes",))
-    sharding = NamedSharding(mesh, PartitionSpec("lanes"))
-    padded = np.concatenate([vals, np.repeat(vals[-1:], (-lanes) % n_dev)])
-    lane_values = jax.device_put(padded, sharding)
-    shards = {shard.device: shard.data for shard in lane_values.addressable_shards}
+    assign = deal_lanes(vals, n_dev)
 
     # Dispatched one device after another; JAX's dispatch is asynchronous, so the devices
     # run at once (on CPU too, one core each, now that the program holds no host
     # callbacks: see _integrate._checks_without_callbacks). Except vmapped lanes on CPU:
     # two such programs running at once hung (measured, jax 0.10.2), so each waits for
     # the one before it.
-    serial = mesh.devices.flat[0].platform == "cpu" and static["mode"] == "vmap"
+    serial = devices[0].platform == "cpu" and static["mode"] == "vmap"
     parts = []
-    for device in mesh.devices.flat:
-        local_scene, local_ts = jax.device_put((scene, ts), device)
-        parts.append(_sweep_compiled(local_scene, local_ts, shards[device], **static))
+    for device, mine in zip(devices, assign):
+        local_scene, local_ts, local_vals = jax.device_put((scene, ts, vals[mine]), device)
+        parts.append(_sweep_compiled(local_scene, local_ts, local_vals, **static))
         if serial:
             jax.block_until_ready(parts[-1])
 
-    def assemble(*xs):
-        shape = (padded.size,) + xs[0].shape[1:]
-        return jax.make_array_from_single_device_arrays(shape, sharding, list(xs))
+    mesh = Mesh(np.asarray(devices), ("lanes",))
+    sharding = NamedSharding(mesh, PartitionSpec("lanes"))
+    positions = assign.reshape(-1)
+    pad = (-lanes) % n_dev
 
-    sol = jax.tree.map(assemble, *parts)
+    def reorder(*xs):  # per-device blocks -> the lanes' order, padded, then sharded
+        stacked = np.concatenate([np.asarray(x) for x in xs])
+        out = np.empty((lanes,) + stacked.shape[1:], stacked.dtype)
+        out[positions] = stacked  # padding repeats a lane: the same values again
+        out = np.concatenate([out, np.repeat(out[-1:], pad, axis=0)])
+        return jax.device_put(out, sharding)
+
+    sol = jax.tree.map(reorder, *parts)
     return jax.tree.map(lambda x: x[:lanes], sol)
 
 

@@ -51,6 +51,11 @@ class FitSettings:
         max_iterations: the fit stops there, marked not converged.
         step_tolerance: converged when the Gauss-Newton step of every parameter is
             below this fraction of its standard error.
+        rtol: the solver's tolerance (rtol = atol) in every evaluation.
+        unroll_stages: the solver's ``SolverOptions.unroll_stages``. False (default):
+            a fit runs few evaluations, so the compile of its forward-mode program
+            (much longer unrolled: ``benchmarks/bench_fit.py --unroll-stages``) matters
+            more than the time per step that unrolling saves.
     """
 
     fit_young_modulus: bool = True
@@ -63,6 +68,7 @@ class FitSettings:
     max_iterations: int = 30
     step_tolerance: float = 0.01
     rtol: float = 1e-6
+    unroll_stages: bool = False
 
     def __post_init__(self):
         for name in ("young_modulus_start", "solid_viscosity_start", "noise_nm"):
@@ -303,7 +309,8 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     layout = _Layout(settings.fit_young_modulus, settings.fit_solid_viscosity,
                      viscoelastic, free_gap_runs)
     grid = grid_for(experiment, runs, n=settings.grid_n)
-    options = ej.SolverOptions(rtol=settings.rtol, atol=settings.rtol, adjoint="forward")
+    options = ej.SolverOptions(rtol=settings.rtol, atol=settings.rtol, adjoint="forward",
+                               unroll_stages=settings.unroll_stages)
     batch = _batch(experiment, runs)
     timing = {}
 
@@ -433,7 +440,8 @@ def _progress_line(it, loss, theta, layout):
 def _scan_losses(consts: _Constants, grid):
     """Compiled ``(log E values, batch) -> elastic loss per value``, shared between fits."""
     layout = _Layout(True, False, False, ())
-    residuals = make_residuals(consts, layout, grid, ej.SolverOptions(rtol=1e-4, atol=1e-4))
+    residuals = make_residuals(consts, layout, grid,
+                               ej.SolverOptions(rtol=1e-4, atol=1e-4, unroll_stages=False))
 
     @jax.jit
     def losses(log_es, batch):

@@ -11,7 +11,7 @@ import pytest
 
 import ehdjax as ej
 from ehdjax._observables import dimple_time
-from ehdjax._sweep import SweepResult, _sweep_compiled, resolve_field, sweep
+from ehdjax._sweep import SweepResult, _sweep_compiled, deal_lanes, resolve_field, sweep
 
 GRID = ej.make_grid(n=41)
 TS = np.linspace(0.0, 20.0, 21)
@@ -247,3 +247,21 @@ def test_cli_sweep_bad_run(tmp_path):
     run = _cli(tmp_path, "100", "--run", "3")
     assert run.returncode == 2 and "has 2 run(s)" in run.stderr
     assert "Traceback" not in run.stderr and not (tmp_path / "out").exists()
+
+
+def test_deal_lanes_balances_a_monotone_cost_and_covers_every_lane():
+    # A lane's cost growing linearly with its value (as step counts do with velocity):
+    # the snake deal over sorted values gives every device the same total, exactly, for
+    # 16 lanes on 2 or 4 devices, where contiguous blocks of 8 differ by 64 (cost 0..15).
+    values = np.geomspace(50e-9, 400e-9, 16)[::-1].copy()  # any order: sorted inside
+    cost = np.argsort(np.argsort(values))  # rank = cost
+    for n_dev in (2, 4):
+        assign = deal_lanes(values, n_dev)
+        assert assign.shape == (n_dev, 16 // n_dev)
+        assert sorted(assign.ravel().tolist()) == list(range(16))
+        loads = [int(cost[lanes].sum()) for lanes in assign]
+        assert len(set(loads)) == 1, loads
+    # 5 lanes on 4 devices: every lane placed once; a device short of lanes repeats its
+    # own (so no lane's result can come from two different devices).
+    assign = deal_lanes(np.arange(5.0), 4)
+    assert assign.tolist() == [[0, 0], [1, 1], [2, 2], [3, 4]]

@@ -28,6 +28,7 @@ R_MAX_UM = 200.0
 
 def main(folder: Path = Path(__file__).parent) -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._config
     import jax
 
     jax.config.update("jax_enable_x64", True)
