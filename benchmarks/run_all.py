@@ -39,7 +39,8 @@ SCRIPTS = {
 
 
 def run_scripts(names, quick) -> None:
-    env = dict(os.environ, OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS", "1"))
+    env = dict(os.environ, OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS", "1"),
+               PJRT_NPROC=os.environ.get("PJRT_NPROC", "1"))
     for name in names:
         script, full, short = SCRIPTS[name]
         cmd = [sys.executable, os.path.join(_HERE, script)] + (short if quick else full)
