@@ -80,8 +80,8 @@ def timed(fn, repeats):
     return first, statistics.median(times), min(times), out
 
 
-def simulate(scene, ts, n, tol):
-    opts = ehdjax.SolverOptions(rtol=tol, atol=tol, max_steps=200_000)
+def simulate(scene, ts, n, tol, unroll=False):
+    opts = ehdjax.SolverOptions(rtol=tol, atol=tol, max_steps=200_000, unroll_stages=unroll)
     return jax.block_until_ready(ehdjax.simulate(scene, ts, ehdjax.make_grid(n=n), opts))
 
 
@@ -100,14 +100,15 @@ def errors(h_center, force, ref_h, ref_f):
             float(np.max(np.abs(np.asarray(force) - ref_f)) / np.max(np.abs(ref_f))))
 
 
-def forward_rows(kind, ts, grids, tols, ref_h, ref_f, repeats):
+def forward_rows(kind, ts, grids, tols, ref_h, ref_f, repeats, unroll=False):
     rows = []
     for n in grids:
         for tol in tols:
-            first, med, fastest, sol = timed(lambda: simulate(scene_of(kind), ts, n, tol),
-                                             repeats)
+            first, med, fastest, sol = timed(
+                lambda: simulate(scene_of(kind), ts, n, tol, unroll), repeats)
             err, ferr = errors(sol.h_center, sol.force, ref_h, ref_f)
-            rows.append(dict(solver="ehdjax", method="rodas5p", solid=kind, n=n, rtol=tol,
+            method = "rodas5p-unrolled" if unroll else "rodas5p"
+            rows.append(dict(solver="ehdjax", method=method, solid=kind, n=n, rtol=tol,
                              atol=tol, first_call_s=first, median_s=med, min_s=fastest,
                              err_nm=err, force_rel_err=ferr, steps=int(sol.num_steps),
                              rejected=int(sol.num_rejected), status=sol.message))
@@ -135,7 +136,7 @@ def scipy_rows(ts, grids, tols, ref_h, ref_f, repeats):
 
 
 def _fmt(r):
-    return (f"{r['solver']:<7}{r['method']:<8}{r['solid']:<10}{r['n']:>5}{r['rtol']:>8.0e}"
+    return (f"{r['solver']:<7}{r['method']:<17}{r['solid']:<13}{r['n']:>5}{r['rtol']:>8.0e}"
             f"{r['first_call_s']:>8.2f}{r['median_s']:>9.4f}{r['err_nm']:>10.3g}"
             f"{r['force_rel_err']:>10.2g}{r['steps']:>7}")
 
@@ -147,6 +148,25 @@ def pareto_front(rows):
         if not front or r["err_nm"] < front[-1]["err_nm"]:
             front.append(r)
     return front
+
+
+def interleaved(headline, ts, pairs):
+    """The two elastic winners re-timed alternately, so that load hits both alike."""
+    e, sp = headline["elastic/ehdjax"], headline["elastic/scipy"]
+    unroll = e["method"] == "rodas5p-unrolled"
+    te, tsp = [], []
+    for _ in range(pairs):
+        t0 = time.perf_counter()
+        simulate(scene_of("elastic"), ts, e["n"], e["rtol"], unroll)
+        te.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        baseline_scipy.solve_fields(n=sp["n"], rtol=sp["rtol"], atol=sp["rtol"],
+                                    method=sp["method"], ts=ts)
+        tsp.append(time.perf_counter() - t0)
+    out = dict(pairs=pairs, ehdjax_median_s=statistics.median(te),
+               scipy_median_s=statistics.median(tsp))
+    out["ratio"] = out["ehdjax_median_s"] / out["scipy_median_s"]
+    return out
 
 
 # ------------------------------------------------------------------------ gradients
@@ -225,7 +245,7 @@ def plot(result, path):
             rs = sorted(rs, key=lambda r: r["rtol"])
             style = "-o" if solver == "ehdjax" else ("--s" if method == "BDF" else ":^")
             ax.plot([r["median_s"] for r in rs], [r["err_nm"] for r in rs], style, ms=4,
-                    label=f"{'ehdjax' if solver == 'ehdjax' else 'scipy ' + method} N={n}")
+                    label=f"{method if solver == 'ehdjax' else 'scipy ' + method} N={n}")
         front = pareto_front([r for r in rows if r["solver"] == "ehdjax"])
         ax.plot([r["median_s"] for r in front], [r["err_nm"] for r in front], "k-", lw=3,
                 alpha=0.25, label="ehdjax Pareto front")
@@ -291,10 +311,13 @@ def main(argv=None):
                           time_s=time.perf_counter() - t0)
         print(f"\n{kind}: reference h(0, 60 s) = {ref_h[-1] * 1e9:.4f} nm (Richardson "
               f"N = 401/801; differs from N = 801 by {unc:.3g} nm)", flush=True)
-        print(f"{'solver':<7}{'method':<8}{'solid':<10}{'N':>5}{'tol':>8}{'first':>8}"
+        print(f"{'solver':<7}{'method':<17}{'solid':<13}{'N':>5}{'tol':>8}{'first':>8}"
               f"{'median':>9}{'err_nm':>10}{'F rel':>10}{'steps':>7}")
         rows += forward_rows(kind, ts, grids, tols, ref_h, ref_f, repeats)
-        if kind == "elastic":
+        if kind == "elastic":  # the stages unrolled, where the 0.1 nm front lies
+            rows += forward_rows(kind, ts, [n for n in grids if n in (201, 241)],
+                                 [t for t in tols if t in (1e-4, 1e-5)], ref_h, ref_f,
+                                 repeats, unroll=True)
             rows += scipy_rows(ts, grids, scipy_tols, ref_h, ref_f, repeats)
     print(flush=True)
     gradient = gradient_rows(201, grad_tols, repeats)
@@ -311,6 +334,7 @@ def main(argv=None):
     if "elastic/ehdjax" in headline and "elastic/scipy" in headline:
         headline["elastic ratio ehdjax/scipy"] = (headline["elastic/ehdjax"]["median_s"]
                                                   / headline["elastic/scipy"]["median_s"])
+        headline["elastic interleaved"] = interleaved(headline, ts, 2 * repeats)
     print("fastest configuration reaching 0.1 nm (grid + time error):")
     print(json.dumps(headline, indent=1))
 

@@ -86,14 +86,24 @@ def write_results_md() -> str:
                   "every 0.5 s; error = max over t of |h(0,t) - h_ref(0,t)| (time integration "
                   "only: both solve the same discretisation).", "",
                   "| solver | settings | median s | error nm |", "|---|---|---|---|"]
-        for key in ("ehdjax", "scipy"):
-            r = h.get(key)
+        default = [r for r in fwd["rows"] if r.get("default")]
+        for r in [h.get("ehdjax"), h.get("scipy")] + default[:1]:
             if r:
+                extra = ", stages unrolled" if r.get("unroll_stages") else ""
+                extra += " (the default options)" if r.get("default") else ""
                 lines.append(f"| {r['solver']} {r['method']} | rtol {r['rtol']:.0e} atol "
-                             f"{r['atol']:.0e} | {r['median_s']:.4f} | {r['err_nm']:.3f} |")
+                             f"{r['atol']:.0e}{extra} | {r['median_s']:.4f} | "
+                             f"{r['err_nm']:.3g} |")
         if h.get("ratio_ehdjax_over_scipy"):
             lines += ["", f"Fastest runs reaching 0.1 nm, re-timed interleaved: ehdjax / scipy BDF "
                           f"= **{h['ratio_ehdjax_over_scipy']:.2f}** (target <= 0.5)."]
+        th = fwd.get("threads")
+        if th:
+            lines += ["", f"The fastest ehdjax run in fresh processes: "
+                          f"{th['one_thread_median_s']:.4f} s with XLA's CPU runtime on one "
+                          f"thread (`PJRT_NPROC=1`, as the commands set it), "
+                          f"{th['default_threads_median_s']:.4f} s with its default pool "
+                          f"({th['cpu_count']} threads)."]
         kv = fwd.get("kelvin_voigt")
         if kv:
             lines += ["", f"Kelvin-Voigt scene, default options: {kv['median_s']:.3f} s, "
@@ -109,14 +119,20 @@ def write_results_md() -> str:
                   "Fastest configuration reaching 0.1 nm:", "",
                   "| solid | solver | N | tol | median s | error nm |", "|---|---|---|---|---|---|"]
         for key, r in par["headline"].items():
-            if isinstance(r, dict):
+            if isinstance(r, dict) and "/" in key:
                 kind, solver = key.split("/")
                 lines.append(f"| {kind} | {solver} {r['method']} | {r['n']} | {r['rtol']:.0e} | "
                              f"{r['median_s']:.4f} | {r['err_nm']:.3f} |")
         ratio = par["headline"].get("elastic ratio ehdjax/scipy")
         if ratio:
             lines += ["", f"Elastic film, ehdjax / scipy at 0.1 nm (grid and tolerance both free): "
-                          f"**{ratio:.2f}**."]
+                          f"**{ratio:.2f}** from the sweep's medians"]
+            inter = par["headline"].get("elastic interleaved")
+            if inter:
+                lines[-1] += (f"; the two re-timed alternately ({inter['pairs']} pairs): "
+                              f"{inter['ehdjax_median_s']:.4f} s against "
+                              f"{inter['scipy_median_s']:.4f} s, **{inter['ratio']:.2f}**")
+            lines[-1] += "."
         d = par["default"]
         lines += ["", f"Default (N = {d['n']}, tolerance {d['rtol']:g}):", "",
                   "| solid | median s | error nm | force rel. error | steps |", "|---|---|---|---|---|"]

@@ -35,7 +35,7 @@ def configure_for_cli() -> None:
     on a 2-core box), and so does XLA's CPU runtime (``PJRT_NPROC=1``, the size of its
     intra-op thread pool, read when JAX starts its CPU backend). The solver's operations
     are small (N ~ 200), and handing them between two threads cost more than it saved:
-    the paper scene solved in THREADS_ONE s on one thread against THREADS_DEF s on two
+    the paper scene solved in 0.025 s on one thread against 0.029 s on two
     (``benchmarks/bench_forward.py``, its ``threads`` record). Sweeps still use every
     core, one JAX device each (``use_every_cpu_core``).
     """

@@ -17,7 +17,8 @@ loops). The solutions come back in the lanes' order as global arrays sharded ove
 the last lane, dropped again afterwards). The devices run at once: CPU devices
 (``--xla_force_host_platform_device_count``, one per core) too, since the traced program
 holds no host callbacks (``_integrate._checks_without_callbacks``); measured, 16 lanes on
-2 CPU devices took 8.4x one solve against 16.6x on one (``map`` mode, N = 241). Vmapped lanes on
+2 CPU devices took 7.6x one solve against 15.4x on one (``map`` mode, N = 241,
+``benchmarks/bench_sweep.py``). Vmapped lanes on
 CPU devices run one device after another (two at once hung); on GPUs not measured (this
 project's machine has no GPU).
 
@@ -391,23 +392,24 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
     =======================  =======  =======  =======  =========
     grid, lanes               vmap     map      loop     one solve
     =======================  =======  =======  =======  =========
-    N = 241, 4 velocities     0.71 s   0.58 s   0.58 s   0.141 s
-    N = 241, 16 velocities    2.86 s   2.34 s   2.27 s   0.141 s
-    N = 81, 4 velocities      0.089 s  0.067 s  0.067 s  0.017 s
-    N = 81, 16 velocities     0.33 s   0.24 s   0.27 s   0.017 s
+    N = 241, 4 velocities     0.62 s   0.43 s   0.43 s   0.110 s
+    N = 241, 16 velocities    2.70 s   1.70 s   1.74 s   0.110 s
+    N = 81, 4 velocities      0.065 s  0.054 s  0.058 s  0.014 s
+    N = 81, 16 velocities     0.24 s   0.21 s   0.23 s   0.014 s
     =======================  =======  =======  =======  =========
 
     ("loop": a Python loop of ``simulate``; "one solve": V = 137 nm/s; all on one
-    device.) ``lax.map`` was 1.2-1.4x faster than ``vmap``, and level with the loop (within 3 %,
-    or 11 % faster at N = 81 with 16 lanes).
-    Why: the lanes take different numbers of steps (80-128 here) and a vmapped adaptive
+    device.) ``lax.map`` was 1.2-1.6x faster than ``vmap``, and level with the loop or
+    faster (by 1-11 %).
+    Why: the lanes take different numbers of steps (82-122 here) and a vmapped adaptive
     loop runs in lockstep until its slowest lane ends; under vmap every ``lax.cond`` of
     the solver becomes a ``select`` that evaluates both branches; and on a CPU a batched
     dense LU costs the same per lane as unbatched ones (LAPACK runs lane by lane), so
     batching saves only the per-iteration overhead. ``map`` runs each lane's own step sequence, like
     the loop, minus the per-call dispatch. On one device the work is the lanes' total
-    step count (16 velocities: 1726 steps, about 16 times the 137 nm/s run's 109), so a
-    16-velocity sweep costs about 15-17x one solve; over 2 CPU devices 8.0-8.4x. On an
+    step count (16 velocities: 1704 steps, about 16 times the 137 nm/s run's 108), so a
+    16-velocity sweep costs about 14-16x one solve; over 2 CPU devices, with the lanes
+    dealt by ``deal_lanes``, 7.6x. On an
     accelerator a batched step costs about one lane's step, so there the lockstep waste
     is the cheaper side and "auto" picks "vmap" (not measured: no GPU here).
 
@@ -458,10 +460,11 @@ def deal_lanes(values: np.ndarray, n_dev: int) -> np.ndarray:
     """Lane indices for each device, shape (n_dev, k): balanced for a monotone cost.
 
     A lane's cost (its step count) tends to grow or shrink steadily with the swept value
-    (16 velocities from 50 to 400 nm/s: 83 to 122 steps), so contiguous blocks would give
-    one device the expensive end (774 against 933 steps). The lanes are therefore sorted
-    by value and dealt in a snake, 0, 1, ..., n-1, n-1, ..., 0, 0, 1, ... (852 against
-    855 there). Devices short of k lanes repeat their own last one.
+    (16 velocities from 50 to 400 nm/s: 82 to 122 steps), so contiguous blocks would give
+    one device the expensive end (771 against 933 steps at N = 241). The lanes are
+    therefore sorted by value and dealt in a snake, 0, 1, ..., n-1, n-1, ..., 0, 0, 1, ...
+    (850 against 854; ``benchmarks/bench_sweep.py`` records both splits). Devices short
+    of k lanes repeat their own last one.
     """
     order = np.argsort(np.asarray(values), kind="stable")
     per = [[] for _ in range(n_dev)]

@@ -440,8 +440,7 @@ def _progress_line(it, loss, theta, layout):
 def _scan_losses(consts: _Constants, grid):
     """Compiled ``(log E values, batch) -> elastic loss per value``, shared between fits."""
     layout = _Layout(True, False, False, ())
-    residuals = make_residuals(consts, layout, grid,
-                               ej.SolverOptions(rtol=1e-4, atol=1e-4, unroll_stages=False))
+    residuals = make_residuals(consts, layout, grid, ej.SolverOptions(rtol=1e-4, atol=1e-4))
 
     @jax.jit
     def losses(log_es, batch):
