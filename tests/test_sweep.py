@@ -252,7 +252,8 @@ def test_cli_sweep_bad_run(tmp_path):
 def test_deal_lanes_balances_a_monotone_cost_and_covers_every_lane():
     # A lane's cost growing linearly with its value (as step counts do with velocity):
     # the snake deal over sorted values gives every device the same total, exactly, for
-    # 16 lanes on 2 or 4 devices, where contiguous blocks of 8 differ by 64 (cost 0..15).
+    # 16 lanes on 2 or 4 devices (costs 0..15; on 2 devices contiguous blocks of 8 would
+    # differ by 64).
     values = np.geomspace(50e-9, 400e-9, 16)[::-1].copy()  # any order: sorted inside
     cost = np.argsort(np.argsort(values))  # rank = cost
     for n_dev in (2, 4):
