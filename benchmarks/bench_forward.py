@@ -87,6 +87,18 @@ def machine_info() -> dict:
     )
 
 
+def alternate(fn_a, fn_b, pairs):
+    """Time ``fn_a`` and ``fn_b`` alternately ``pairs`` times, so that load from other
+    processes hits both alike: (seconds of a, seconds of b)."""
+    times_a, times_b = [], []
+    for _ in range(pairs):
+        for fn, times in ((fn_a, times_a), (fn_b, times_b)):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+    return times_a, times_b
+
+
 def timed(fn, repeats):
     """(first-call seconds, list of repeat seconds, last result)."""
     t0 = time.perf_counter()
@@ -329,15 +341,12 @@ def main(argv=None):
         opts = ehdjax.SolverOptions(rtol=best_e["rtol"], atol=best_e["atol"],
                                     method=best_e["method"].removesuffix("-loop"),
                                     unroll_stages=best_e["unroll_stages"])
-        te, tsp = [], []
-        for _ in range(2 * repeats):
-            t0 = time.perf_counter()
-            run_ehdjax(scene, ts, grid, opts)
-            te.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            baseline_scipy.solve_fields(n=N_NODES, rtol=best_s["rtol"], atol=best_s["atol"],
-                                        method=best_s["method"], ts=ts)
-            tsp.append(time.perf_counter() - t0)
+        te, tsp = alternate(
+            lambda: run_ehdjax(scene, ts, grid, opts),
+            lambda: baseline_scipy.solve_fields(n=N_NODES, rtol=best_s["rtol"],
+                                                atol=best_s["atol"], method=best_s["method"],
+                                                ts=ts),
+            2 * repeats)
         ratio = statistics.median(te) / statistics.median(tsp)
         headline.update(interleaved_ehdjax_s=te, interleaved_scipy_s=tsp,
                         ratio_ehdjax_over_scipy=ratio,

@@ -154,15 +154,11 @@ def interleaved(headline, ts, pairs):
     """The two elastic winners re-timed alternately, so that load hits both alike."""
     e, sp = headline["elastic/ehdjax"], headline["elastic/scipy"]
     unroll = e["method"] == "rodas5p-unrolled"
-    te, tsp = [], []
-    for _ in range(pairs):
-        t0 = time.perf_counter()
-        simulate(scene_of("elastic"), ts, e["n"], e["rtol"], unroll)
-        te.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        baseline_scipy.solve_fields(n=sp["n"], rtol=sp["rtol"], atol=sp["rtol"],
-                                    method=sp["method"], ts=ts)
-        tsp.append(time.perf_counter() - t0)
+    te, tsp = bench_forward.alternate(
+        lambda: simulate(scene_of("elastic"), ts, e["n"], e["rtol"], unroll),
+        lambda: baseline_scipy.solve_fields(n=sp["n"], rtol=sp["rtol"], atol=sp["rtol"],
+                                            method=sp["method"], ts=ts),
+        pairs)
     out = dict(pairs=pairs, ehdjax_median_s=statistics.median(te),
                scipy_median_s=statistics.median(tsp))
     out["ratio"] = out["ehdjax_median_s"] / out["scipy_median_s"]

@@ -191,6 +191,27 @@ def test_bad_scene_parameters_are_refused(make, fragment):
         make()
 
 
+@pytest.mark.parametrize("kind", ["elastic", "viscoelastic"])
+def test_unrolled_stages_equal_the_loop(kind):
+    # The same Rodas5P step written two ways (SolverOptions.unroll_stages): only the
+    # order of the floating-point sums differs (dense 8-row products against the
+    # tableau's nonzero terms), so the step sequences must match and the gaps agree to
+    # round-off. 1e-6 nm is far below the controller's local error budget at the default
+    # rtol = atol = 1e-6 on the gap in units of h00 = 2.5 um (2.5e-3 nm), and far above
+    # the round-off of a 30-step run; a wrong tableau term moves h by nanometres.
+    solid = ej.HalfSpace(E, 0.5) if kind == "elastic" else ej.KelvinVoigt(ej.HalfSpace(E, 0.5), 1e5)
+    loop = ej.simulate(_scene(solid), TS, GRID, ej.SolverOptions())
+    unrolled = ej.simulate(_scene(solid), TS, GRID, ej.SolverOptions(unroll_stages=True))
+    assert loop.finished and unrolled.finished
+    assert int(loop.num_steps) == int(unrolled.num_steps)
+    assert float(np.max(np.abs(np.asarray(loop.h) - np.asarray(unrolled.h)))) < 1e-15
+
+
+def test_bad_solver_options_are_refused():
+    with pytest.raises(ValueError, match="first_step must be positive"):
+        ej.SolverOptions(first_step=0.0)
+
+
 def test_bad_save_times_are_refused():
     with pytest.raises(ej.SceneError, match="strictly increasing"):
         ej.simulate(_scene(), [0.0, 2.0, 1.0], GRID)
