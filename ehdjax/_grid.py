@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 
 import numpy as np
 
@@ -28,7 +29,7 @@ class RadialGrid:
             cells grow by a constant ratio (close to 1, so the scheme stays second order).
         far_field: ``"matched"`` (default) closes the domain with the outer rigid
             Reynolds solution (a Robin condition on p, the outer force and the outer
-            pressure's film deflection, see ``../shared/physics.md``); ``"zero_pressure"``
+            pressure's film deflection, see ``docs/model.md``); ``"zero_pressure"``
             sets p(r_max) = 0 as the paper does.
     """
 
@@ -140,3 +141,31 @@ def _growth_ratio(d: float, n_out: int, length: float) -> float:
         else:
             hi = mid
     return 0.5 * (lo + hi)
+
+
+def layer_grid(n: int, thickness_over_length: float, r_max: float = 10.0,
+               r_core: float = 1.5, core_fraction: float = 0.6, spacing: float = 0.5,
+               far_field: str = "matched") -> RadialGrid:
+    """``make_grid(n, r_max, r_core, ...)``, refined so the core spacing is <= spacing * T.
+
+    ``thickness_over_length`` is T / sqrt(2 R h00) (a concrete number: the grid is static;
+    with several runs take the smallest). The layer's response is local on the scale T,
+    so where the pressure lives the cells must be smaller than T: at T/2 the thin-layer
+    response is within 5e-4 of a converged one (module notes). When ``n`` gives a coarser
+    core, the core gets ``ceil(r_core / (spacing T))`` cells and the outer part keeps its
+    cell count, so the grid has more than ``n`` nodes (cost of the layer matrix ~ N^2,
+    of each solver step ~ N^2 to N^3). The outer cells (r > r_core, where the pressure is
+    the smooth Reynolds tail) keep growing geometrically. Films with T >= 2 r_core /
+    (core_fraction (n - 1)) (T >= 0.021 L for n = 241) get ``make_grid(n, ...)`` itself.
+    """
+    t = float(thickness_over_length)
+    if not (math.isfinite(t) and t > 0):
+        raise ValueError(f"layer_grid: thickness_over_length must be positive, got {t!r}")
+    base = make_grid(n=n, r_max=r_max, r_core=r_core, core_fraction=core_fraction,
+                     far_field=far_field)
+    if base.r_core / base.n_core <= spacing * t:
+        return base
+    n_core = int(math.ceil(base.r_core / (spacing * t)))
+    n_out = base.n - 1 - base.n_core
+    return RadialGrid(n=n_core + n_out + 1, r_max=base.r_max, r_core=base.r_core,
+                      n_core=n_core, far_field=far_field)

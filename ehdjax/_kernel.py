@@ -22,7 +22,6 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from scipy import special
 
 from ._grid import RadialGrid
 
@@ -34,6 +33,8 @@ def kernel_phi(r: np.ndarray, xi: np.ndarray) -> np.ndarray:
     r, xi = np.broadcast_arrays(np.asarray(r, float), np.asarray(xi, float))
     s = r + xi
     one_minus_m = ((r - xi) / np.where(s > 0, s, 1.0)) ** 2
+    from scipy import special  # here, not at import: only building a matrix needs it
+
     k = special.ellipkm1(one_minus_m)
     return np.where(s > 0, xi / np.where(s > 0, s, 1.0), 0.0) * k
 

@@ -74,7 +74,6 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy import special
 
 from ._grid import RadialGrid, make_grid
 from ._solids import AbstractElastic, half_space_factor
@@ -131,6 +130,8 @@ def _g_table_operator():
     panels = int(round(S_CUT))
     t = np.cos(np.pi * (np.arange(_CHEB) + 0.5) / _CHEB)  # first-kind nodes in [-1, 1]
     s = (np.arange(panels)[:, None] + 0.5 * (t[None] + 1.0)).ravel()
+    from scipy import special  # here, not at import: only building a matrix needs it
+
     jmat = special.j0(np.outer(s, xq)) * wq[None]
     # c_j = (2/n) sum_m f(t_m) T_j(t_m), c_0 halved.
     tm = np.cos(np.outer(np.arange(_CHEB), np.arccos(t)))
@@ -396,30 +397,5 @@ class BondedLayer(AbstractElastic):
 
 # --------------------------------------------------------------------------- grid
 
-
-def layer_grid(n: int, thickness_over_length: float, r_max: float = 10.0,
-               r_core: float = 1.5, core_fraction: float = 0.6, spacing: float = 0.5,
-               far_field: str = "matched") -> RadialGrid:
-    """``make_grid(n, r_max, r_core, ...)``, refined so the core spacing is <= spacing * T.
-
-    ``thickness_over_length`` is T / sqrt(2 R h00) (a concrete number: the grid is static;
-    with several runs take the smallest). The layer's response is local on the scale T,
-    so where the pressure lives the cells must be smaller than T: at T/2 the thin-layer
-    response is within 5e-4 of a converged one (module notes). When ``n`` gives a coarser
-    core, the core gets ``ceil(r_core / (spacing T))`` cells and the outer part keeps its
-    cell count, so the grid has more than ``n`` nodes (cost of the layer matrix ~ N^2,
-    of each solver step ~ N^2 to N^3). The outer cells (r > r_core, where the pressure is
-    the smooth Reynolds tail) keep growing geometrically. Films with T >= 2 r_core /
-    (core_fraction (n - 1)) (T >= 0.021 L for n = 241) get ``make_grid(n, ...)`` itself.
-    """
-    t = float(thickness_over_length)
-    if not (math.isfinite(t) and t > 0):
-        raise ValueError(f"layer_grid: thickness_over_length must be positive, got {t!r}")
-    base = make_grid(n=n, r_max=r_max, r_core=r_core, core_fraction=core_fraction,
-                     far_field=far_field)
-    if base.r_core / base.n_core <= spacing * t:
-        return base
-    n_core = int(math.ceil(base.r_core / (spacing * t)))
-    n_out = base.n - 1 - base.n_core
-    return RadialGrid(n=n_core + n_out + 1, r_max=base.r_max, r_core=base.r_core,
-                      n_core=n_core, far_field=far_field)
+# The layer's grid lives with the other grids (numpy only); re-exported here.
+from ._grid import layer_grid as layer_grid  # noqa: E402

@@ -28,7 +28,6 @@ import numpy as np
 
 from . import _lubrication as lub
 from ._grid import RadialGrid
-from ._rosenbrock import LUFactors, dense_factor
 from ._scales import Groups
 
 
@@ -103,6 +102,8 @@ class AbstractDynamics(eqx.Module):
 
     def factor(self, mass, f, t, y, c):
         """Factor ``M/c - df/dy`` at (t, y): (solve, transpose solve). Dense by default."""
+        from ._rosenbrock import dense_factor  # here: reading a scene needs no diffrax
+
         return dense_factor(mass, f, t, y, c)
 
     def mass_matvec(self, x):
@@ -180,8 +181,9 @@ class KelvinVoigt(AbstractSolid):
                 f"got {type(elastic).__name__}"
             )
         self.elastic = elastic
+        # eta_s = 0 is the elastic film (a physical value a fit must be able to reach).
         self.solid_viscosity = as_parameter(
-            solid_viscosity, "KelvinVoigt.solid_viscosity [Pa s]"
+            solid_viscosity, "KelvinVoigt.solid_viscosity [Pa s]", allow_zero=True
         )
 
     @property
@@ -330,6 +332,8 @@ class ElasticDynamics(AbstractDynamics):
              - kappa * lub.operator_matrix(grid, h, g)
              - lub.band_matmul_padded(bands, cp)
              - sigma * jnp.outer(lub.band_matmul(bands, jnp.ones(grid.n)), a))
+        from ._rosenbrock import LUFactors
+
         lu = LUFactors.of(w)
         return lu.solve, lu.solve_t
 
@@ -417,6 +421,8 @@ class ViscoelasticDynamics(AbstractDynamics):
 
         s = (sigma * jnp.outer(jnp.ones(m) / c - lub.band_matmul(bands, jnp.ones(n)), a)
              - kappa * lub.operator_matrix(grid, h, g) + w12_comp / beta)
+        from ._rosenbrock import LUFactors
+
         lu = LUFactors.of(s)
         beta, comp = jax.lax.stop_gradient(beta), jax.lax.stop_gradient(comp)
         bands = jax.lax.stop_gradient(bands)
