@@ -26,14 +26,11 @@ from ._rosenbrock import Rodas5P
 from ._scales import Groups, Scales
 from ._scene import Scene, SceneError
 from ._solids import MotorTravel, Spring
-
-STATUS_MESSAGES = {
-    0: "finished",
-    1: "stopped: the minimum gap fell below the floor (min_gap)",
-    2: "stopped: the step limit (max_steps) was reached",
-    3: "stopped: the implicit solver failed (step size fell too small or Newton diverged)",
-}
-
+from ._status import STATUS_MESSAGES as STATUS_MESSAGES
+from ._status import status_message as status_message
+from ._validity import MAX_STRAIN as MAX_STRAIN
+from ._validity import ValidityWarning as ValidityWarning
+from ._validity import warn_if_strained
 
 @dataclasses.dataclass(frozen=True)
 class SolverOptions:
@@ -140,16 +137,6 @@ class Solution(eqx.Module):
         return self.h[..., 0]
 
 
-def status_message(status, t_final) -> str:
-    """Human-readable status; arrays of lanes give one line per lane."""
-    status = np.asarray(status)
-    t_final = np.asarray(t_final)
-    if status.ndim == 0:
-        text = STATUS_MESSAGES[int(status)]
-        return text if int(status) == 0 else f"{text} at t = {float(t_final):.6g} s"
-    return "\n".join(status_message(s, t) for s, t in zip(status, t_final))
-
-
 def default_grid(scene: Scene | None = None) -> RadialGrid:
     """The default grid: 241 nodes to r_max = 10 sqrt(2 R h00), matched far field.
 
@@ -202,10 +189,20 @@ def _checks_without_callbacks():
     ``eqx.error_if``, which by default compiles to host callbacks. A program with host
     callbacks is never written to JAX's persistent compilation cache (every process
     recompiled, ~3 s) and runs one device at a time on a multi-device CPU. ehdjax
-    validates those inputs itself before the solve, so while its own program is traced
-    the checks take equinox's ``nan`` form (a failed check poisons its array, which the
-    status then reports as a solver failure) instead. Only this trace is affected.
+    validates those inputs itself before the solve, so its program wants the checks in
+    equinox's ``nan`` form (a failed check poisons its array, which the status then
+    reports as a solver failure).
+
+    The public route is equinox's documented ``EQX_ON_ERROR=nan``, read when equinox is
+    first imported: the commands set it (``configure_for_cli``), and then this is a
+    no-op. A library user who did not set it gets the ``nan`` form for this trace only,
+    through equinox's private ``equinox._errors`` (its mode global and its jitted
+    implementation). ``tests/test_solver.py::test_equinox_private_error_internals``
+    fails the day a new equinox changes those.
     """
+    if _default_checks_are_callback_free():
+        yield
+        return
     try:
         import equinox._errors as errors
     except ImportError:  # equinox moved its internals: keep its default behaviour
@@ -228,27 +225,22 @@ def _checks_without_callbacks():
         errors.branched_error_if_impl_jit = old_jit
 
 
-# The paper's small-strain bound for linear elasticity of the film.
-MAX_STRAIN = 5e-3
-
-
-class ValidityWarning(UserWarning):
-    """The run left the regime where the model (small strain) holds."""
+@functools.lru_cache(maxsize=None)
+def _default_checks_are_callback_free() -> bool:
+    """Whether ``eqx.error_if`` traces without host callbacks as it stands (equinox was
+    imported with ``EQX_ON_ERROR`` = ``nan`` or ``off``). Asked through public API only:
+    the traced form of one check. Cached: equinox reads its setting once per process."""
+    jaxpr = jax.make_jaxpr(lambda x: eqx.error_if(x, x < 0, "negative"))(jnp.zeros(()))
+    return "callback" not in str(jaxpr)
 
 
 def _warn_outside_validity(scene: Scene, sol: Solution) -> None:
-    import warnings
-
-    modulus = getattr(scene.solid, "young_modulus", None)
-    if modulus is None or not np.any(np.asarray(sol.valid)):
+    """``ValidityWarning`` when the film's peak strain passes ``MAX_STRAIN``
+    (``ehdjax._validity``), attributed to the caller of ``simulate``."""
+    if not np.any(np.asarray(sol.valid)):
         return
-    strain = float(np.nanmax(np.asarray(sol.p)[np.asarray(sol.valid)])) / float(modulus)
-    if strain > MAX_STRAIN:
-        warnings.warn(
-            f"strain beyond linear elasticity: peak pressure / E = {100 * strain:.2g} % "
-            f"exceeds the small-strain bound of {100 * MAX_STRAIN:g} % assumed by the model",
-            ValidityWarning, stacklevel=3,
-        )
+    thickness = _film_thickness(scene)
+    warn_if_strained(sol, None if thickness is None else float(thickness), stacklevel=3)
 
 
 def _check_times(ts):

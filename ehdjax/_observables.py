@@ -7,7 +7,7 @@ filled with NaN by the solver) are ignored: per-time outputs hold NaN there, sca
 outputs are computed from the valid rows only. If ``valid`` is missing, a row is valid when
 its gap profile is finite.
 
-Observables (Wang, Dhong & Frechette; see ``shared/physics.md``):
+Observables (Wang, Dhong & Frechette; defined in ``docs/model.md``):
 
 - ``central_gap``, ``minimum_gap``, ``rim_radius``: h(0, t), min_r h(r, t) and its radius
   r_b (the barrier rim of the dimple), with sub-grid accuracy;
@@ -16,7 +16,8 @@ Observables (Wang, Dhong & Frechette; see ``shared/physics.md``):
 - ``long_time_gap``: h_inf, the central gap once |dh(0)/dt| < 1 % of V;
 - ``cumulative_force`` and ``hertz_cumulative_force``: radial cumulative force F(<r)/F;
 - ``force_vs_gap``: (central gap, force) pairs, to plot beside a rigid run's;
-- ``rim_growth_prediction`` and ``rim_growth_slope``: r_b = sqrt(R V (t - t_d) / 2).
+- ``rim_growth_prediction`` and ``rim_growth_slope``: r_b = sqrt(R V (t - t_d) / 2);
+- ``peak_strain``: the film's peak strain (surface slope, and w/T for a layer).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ __all__ = [
     "force_vs_gap",
     "rim_growth_prediction",
     "rim_growth_slope",
+    "peak_strain",
 ]
 
 
@@ -331,3 +333,24 @@ def rim_growth_slope(sol, radius, velocity, t_dimple=None, t_max=None) -> float 
         return None
     x, y = pred[keep], rb[keep]
     return float(np.dot(x, y) / np.dot(x, x))
+
+
+# --------------------------------------------------------------------------- strain
+
+
+def peak_strain(sol, thickness=None) -> float:
+    """Peak strain of the film over the run (dimensionless), for the small-strain check.
+
+    The surface slope ``max |dw/dr|`` over the valid saves (w the film deflection in m,
+    differenced between grid nodes); for a bonded layer of thickness ``thickness`` (m)
+    the larger of that and ``max |w| / thickness``. 0 for a rigid film; NaN when no save
+    is valid. ``ehdjax.MAX_STRAIN`` (1 %) is the bound the solver warns beyond.
+    """
+    r = _r(sol)
+    w = _field(sol, "w")[_valid(sol)]
+    if w.shape[0] == 0:
+        return float("nan")
+    strain = float(np.max(np.abs(np.diff(w, axis=1) / np.diff(r)))) if r.size > 1 else 0.0
+    if thickness is not None:
+        strain = max(strain, float(np.max(np.abs(w))) / float(thickness))
+    return strain

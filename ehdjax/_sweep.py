@@ -340,24 +340,27 @@ def _warn_validity(result: "SweepResult") -> None:
     """``simulate``'s small-strain warning, once per sweep, naming the lanes concerned."""
     import warnings
 
-    from ._integrate import MAX_STRAIN, ValidityWarning
+    from ._integrate import _film_thickness
+    from ._observables import peak_strain
+    from ._validity import MAX_STRAIN, ValidityWarning
 
-    modulus = getattr(result.scene.solid, "young_modulus", None)
-    if modulus is None:
-        return
-    modulus = np.broadcast_to(np.asarray(modulus, dtype=np.float64), (len(result),))
-    p = np.where(np.asarray(result.solution.valid)[:, :, None],
-                 np.asarray(result.solution.p), -np.inf)
-    strain = np.max(p, axis=(1, 2)) / modulus
+    thickness = _film_thickness(result.scene)
+    # A swept thickness has a lane axis: each lane is checked against its own.
+    thick = (None if thickness is None else
+             np.broadcast_to(np.asarray(thickness, dtype=np.float64), (len(result),)))
+    strain = np.array([peak_strain(result.lane(i), None if thick is None else thick[i])
+                       for i in range(len(result))])
     over = np.flatnonzero(strain > MAX_STRAIN)
     if over.size == 0:
         return
     name, shown = result.value_column()
     lanes = ", ".join(f"{shown[i]:.4g}" for i in over)
+    w_max = max(float(np.nanmax(np.abs(np.asarray(result.lane(i).w)))) for i in over)
     warnings.warn(
-        f"strain beyond linear elasticity in {over.size} of {len(result)} lanes ({name} = "
-        f"{lanes}): peak pressure / E up to {100 * float(strain[over].max()):.2g} % exceeds "
-        f"the small-strain bound of {100 * MAX_STRAIN:g} % assumed by the model",
+        f"peak film strain beyond the small-strain bound of {100 * MAX_STRAIN:g} % in "
+        f"{over.size} of {len(result)} lanes ({name} = {lanes}): up to "
+        f"{100 * float(strain[over].max()):.2g} %; what linear elasticity neglects is of "
+        f"order strain x deflection, up to {float(strain[over].max()) * w_max * 1e9:.2g} nm",
         ValidityWarning, stacklevel=3,
     )
 

@@ -293,3 +293,18 @@ def test_paper_run_force_concentrates_towards_the_centre(paper_runs):
     # EHD share inside a grows with the force (measured 0.06, 0.25, 0.61, 0.83).
     assert all(f < 0.95 for f in fractions)
     assert np.all(np.diff(fractions) > 0.05), fractions
+
+
+def test_peak_strain_is_the_surface_slope_or_w_over_thickness():
+    from types import SimpleNamespace
+
+    r = np.linspace(0.0, 1e-4, 11)  # m
+    w = np.stack([np.zeros(11), 1e-7 * (1.0 - r / 1e-4), np.full(11, np.nan)])
+    sol = SimpleNamespace(r=r, w=w, h=np.where(np.isnan(w), np.nan, 1e-6), valid=np.array(
+        [True, True, False]))
+    # slope 1e-7 / 1e-4 = 1e-3 everywhere on the second save; the NaN save is ignored
+    assert ob.peak_strain(sol) == pytest.approx(1e-3, rel=1e-12)
+    # a 2 um layer: w/T = 1e-7 / 2e-6 = 5 % dominates the slope
+    assert ob.peak_strain(sol, thickness=2e-6) == pytest.approx(0.05, rel=1e-12)
+    assert ob.peak_strain(sol, thickness=1.0) == pytest.approx(1e-3, rel=1e-12)
+    assert ehdjax.peak_strain is ob.peak_strain

@@ -1,5 +1,6 @@
 """The forward solver: conservation, limits, statuses, retracing, gradients, bad input."""
 
+import os
 import subprocess
 import sys
 
@@ -242,6 +243,35 @@ def test_traced_program_holds_no_host_callbacks():
     # looks at the right thing.
     plain = jax.jit(lambda s, t: _simulate.__wrapped__(s, t, GRID, ej.SolverOptions()))
     assert "callback" in plain.lower(scene, jnp.asarray(TS)).as_text().lower()
+
+
+def test_equinox_private_error_internals():
+    # ehdjax._integrate._checks_without_callbacks patches these private globals of
+    # equinox for library users who did not set EQX_ON_ERROR=nan. Fails loudly the day
+    # an equinox release renames or removes them (the patch would then do nothing, and
+    # programs would stop reaching JAX's persistent cache).
+    import equinox._errors as errors
+
+    for name in ("EQX_ON_ERROR", "branched_error_if_impl_jit", "branched_error_if_impl"):
+        assert hasattr(errors, name), f"equinox._errors.{name} is gone: update ehdjax"
+    assert errors.EQX_ON_ERROR in ("raise", "breakpoint", "nan", "off")
+    # this test process did not set EQX_ON_ERROR, so the patch is the route in use
+    from ehdjax._integrate import _default_checks_are_callback_free
+
+    assert not _default_checks_are_callback_free()
+
+
+def test_commands_route_eqx_on_error_nan_needs_no_patch():
+    # The commands set the documented EQX_ON_ERROR=nan before equinox is imported; then
+    # equinox's checks are callback-free as they stand and the patch is skipped.
+    code = ("from ehdjax._config import configure_for_cli; configure_for_cli(); "
+            "from ehdjax._integrate import _default_checks_are_callback_free as f; "
+            "print(f())")
+    env = {k: v for k, v in os.environ.items() if k != "EQX_ON_ERROR"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=dict(env, EHDJAX_CACHE_DIR="0"), timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "True"
 
 
 def test_rodas5p_continuous_extension_is_fourth_order():

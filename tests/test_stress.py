@@ -58,16 +58,41 @@ def test_gel_with_deflection_beyond_the_gap_finishes():
     assert float(sol.w[-1, 0]) > 2.5e-6
 
 
-@pytest.mark.parametrize("velocity", [137e-9, 1e-5])
-def test_strain_warning_iff_beyond_small_strain(velocity):
+def _strain_warnings(scene, ts, grid=GRID):
     import warnings
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        sol = _run(_scene(ej.HalfSpace(1.08e6, 0.5), velocity=velocity, motor_stop=8e-6 / velocity))
-    strain = float(np.nanmax(np.asarray(sol.p))) / 1.08e6
-    warned = any(issubclass(w.category, ej.ValidityWarning) for w in caught)
-    assert warned == (strain > ej.MAX_STRAIN), (strain, [str(w.message) for w in caught])
+        sol = ej.simulate(scene, ts, grid)
+    return sol, [str(w.message) for w in caught if issubclass(w.category, ej.ValidityWarning)]
+
+
+@pytest.mark.parametrize("velocity, stop", [(137e-9, None), (355e-9, 8.3e-6 / 355e-9)])
+def test_paper_scene_stays_below_the_strain_bound(velocity, stop):
+    # The paper's thick-film runs, 0-54 s, default grid: the surface slope peaks at
+    # 0.67 % (137 nm/s) and 0.88 % (355 nm/s, motor stopped after 8.3 um), below the 1 %
+    # bound, so no warning. (A motor stop after the end, 1000 s, is the same motion and
+    # lets both share one compiled program.)
+    scene = ej.paper_scene(velocity=velocity, motor_stop=1e3 if stop is None else stop)
+    sol, warned = _strain_warnings(scene, np.linspace(0.0, 54.0, 55), ej.default_grid())
+    strain = ej.peak_strain(sol)
+    assert sol.finished, sol.message
+    assert 0.005 < strain < 0.009, strain
+    assert warned == []
+
+
+def test_strain_beyond_the_bound_warns_with_its_size():
+    # A 1 mm sphere on a 100 kPa film, 60 s at 137 nm/s: the surface slope reaches
+    # about 6 %, far beyond the 1 % bound.
+    scene = ej.Scene(ej.Fluid(0.2), ej.Sphere(1e-3), ej.Drive(165.3, 137e-9, 2.5e-6),
+                     ej.HalfSpace(1e5, 0.5))
+    sol, warned = _strain_warnings(scene, np.linspace(0.0, 60.0, 16))
+    strain = ej.peak_strain(sol)
+    assert strain > 3 * ej.MAX_STRAIN, strain
+    assert len(warned) == 1, warned
+    w_max = float(np.nanmax(np.abs(np.asarray(sol.w))))
+    assert f"peak film strain {100 * strain:.2g} %" in warned[0]
+    assert f"{strain * w_max * 1e9:.2g} nm" in warned[0]
 
 
 @pytest.mark.parametrize("drive", [dict(velocity=1e-5), dict(initial_gap=50e-9),
