@@ -1,6 +1,6 @@
 """Reading measured experiments: one TOML file plus one profiles CSV per run.
 
-The format is described in ``shared/data-format.md``. Everything the files hold is
+The format is described in ``docs/data-format.md``. Everything the files hold is
 converted to SI here, at the edge, so the rest of the project only sees metres,
 seconds, pascals and newtons. Every mistake in the input is reported as an
 :class:`ExperimentError` whose message names the file, the line (CSV) or the key
@@ -156,8 +156,13 @@ def load_experiment(path: str | os.PathLike[str]) -> Experiment:
             f"got {_show(film['poisson_ratio'])}"
         )
     thickness_um = _number(film, "thickness_um", f"{where}: [film] ", positive=True)
-    _warn_outside(radius, 1e-5, 1.0, f"{where}: [sphere] radius_m",
-                  "is it in millimetres or micrometres instead of metres?")
+    # Ranges no real apparatus leaves: a value outside is most likely in another unit.
+    _warn_outside(viscosity, 1e-4, 1e3, f"{where}: [fluid] viscosity_Pa_s",
+                  "no liquid lies outside 1e-4..1e3 Pa s (water is 1e-3): is it in mPa s "
+                  "(cP) instead of Pa s?")
+    _warn_outside(radius, 1e-7, 1.0, f"{where}: [sphere] radius_m",
+                  "real probes lie within 1e-7..1 m: is it in millimetres or micrometres "
+                  "instead of metres?")
 
     runs = tuple(
         _parse_run(table, i, path, radius) for i, table in enumerate(_run_tables(doc, where), 1)
@@ -372,12 +377,24 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
         duration_s=duration,
         profiles_path=profiles_path,
     )
+    _warn_slow_drive(run, where)
     if motor_stop is not None and motor_stop >= run.t_end_s:
         _warn(
             f"{where}: motor_stop_s = {motor_stop:g} is not before the end of the run "
             f"({run.t_end_s:g} s), so the motor never stops within it"
         )
     return run
+
+
+def _warn_slow_drive(run: Run, where: str) -> None:
+    """A drive that moves the surfaces by less than a nanometre over the whole run is
+    almost certainly a velocity in the wrong unit (m/s or um/s written as nm/s)."""
+    moving = run.t_end_s if run.motor_stop_s is None else min(run.t_end_s, run.motor_stop_s)
+    travel_nm = run.velocity_m_per_s * moving * 1e9
+    if travel_nm < 1.0:
+        _warn(f"{where}: velocity_nm_per_s = {run.velocity_m_per_s * 1e9:g} moves the "
+              f"surfaces by only {travel_nm:.3g} nm over the run ({moving:g} s of motor "
+              "travel); is it in m/s or um/s instead of nm/s?")
 
 
 def _check_simulable(duration: float | None, gap_nm: float | None, where: str) -> None:

@@ -1,4 +1,4 @@
-"""Tests of the experiment reader (TOML + profiles CSV, see shared/data-format.md).
+"""Tests of the experiment reader (TOML + profiles CSV, see docs/data-format.md).
 
 Pure numpy: no jax is imported, so these run in a fraction of a second.
 """
@@ -583,3 +583,60 @@ def test_module_does_not_import_jax():
         "assert 'jax' not in sys.modules, 'jax was imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# ----------------------------------------------------------------------- unit mistakes
+
+
+def test_velocity_in_metres_per_second_warns(tmp_path):
+    # 137 nm/s written in m/s: the motor moves 4e-7 nm in the 3 s of the run.
+    path = example_with(tmp_path, "velocity_nm_per_s = 137.0", "velocity_nm_per_s = 1.37e-7")
+    with warns("experiment.toml: [[run]] #2: velocity_nm_per_s = 1.37e-07 moves the "
+               "surfaces by only 4.11e-07 nm", "instead of nm/s"):
+        ex.load_experiment(path)
+
+
+def test_velocity_that_moves_a_nanometre_does_not_warn(tmp_path):
+    import warnings
+
+    path = example_with(tmp_path, "velocity_nm_per_s = 137.0", "velocity_nm_per_s = 0.5")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # 1.5 nm over 3 s: slow, but not a unit mistake
+        ex.load_experiment(path)
+
+
+@pytest.mark.parametrize("value, fragment", [
+    ("200.0", "[fluid] viscosity_Pa_s = 200 is implausible"),  # fine: inside the range
+    ("2000.0", "[fluid] viscosity_Pa_s = 2000 is implausible"),
+    ("5e-05", "[fluid] viscosity_Pa_s = 5e-05 is implausible"),
+])
+def test_viscosity_many_decades_off_warns(tmp_path, value, fragment):
+    import warnings
+
+    path = example_with(tmp_path, "viscosity_Pa_s = 0.2", f"viscosity_Pa_s = {value}")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ex.load_experiment(path)
+    texts = [str(w.message) for w in caught]
+    if value == "200.0":
+        assert texts == []
+    else:
+        assert len(texts) == 1 and fragment in texts[0] and "mPa s" in texts[0], texts
+
+
+@pytest.mark.parametrize("value, warned", [("1.75e-05", False), ("5e-08", True),
+                                           ("17.5", True)])
+def test_radius_many_decades_off_warns(tmp_path, value, warned):
+    import warnings
+
+    path = example_with(tmp_path, "radius_m = 0.0175", f"radius_m = {value}")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            ex.load_experiment(path)
+        except ExperimentError:
+            pass  # a 17.5 m sphere also makes the profiles' gap estimate fail
+    hits = [str(w.message) for w in caught if "[sphere] radius_m" in str(w.message)]
+    assert bool(hits) == warned, [str(w.message) for w in caught]
+    if warned:
+        assert f"radius_m = {float(value):g} is implausible" in hits[0]
