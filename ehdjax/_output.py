@@ -42,9 +42,9 @@ def atomic_output(out: Path, force: bool) -> Iterator[Path]:
 
     On an exception the temporary folder is removed and ``out`` is left as it was.
     The final rename is atomic on one file system (the temporary folder is created beside
-    ``out`` for that reason); replacing an existing folder takes two renames, so for an
-    instant between them neither the old nor the new ``out`` exists, but a half-written
-    one never does.
+    ``out`` for that reason). Replacing an existing folder exchanges the two atomically
+    on Linux; elsewhere it takes two renames, so for an instant between them neither
+    the old nor the new ``out`` exists, but a half-written one never does.
     """
     out = Path(out)
     check_output_folder(out, force)
@@ -55,6 +55,9 @@ def atomic_output(out: Path, force: bool) -> Iterator[Path]:
         yield tmp
         _flush_folder(tmp)
         if out.exists():
+            if _exchange(tmp, out):  # tmp now holds the old results
+                shutil.rmtree(tmp, ignore_errors=True)
+                return
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
             os.replace(out, old / out.name)
             os.replace(tmp, out)
@@ -64,6 +67,27 @@ def atomic_output(out: Path, force: bool) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 with RENAME_EXCHANGE); False where the
+    system cannot, leaving both untouched."""
+    import ctypes
+    import ctypes.util
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):  # no such libc or a glibc older than 2.28
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
+                          ctypes.c_uint]
+    done = renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange)
+    return done == 0
 
 
 def _flush_folder(folder: Path) -> None:
