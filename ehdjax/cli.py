@@ -1,14 +1,19 @@
 """``ehdjax simulate`` and ``ehdjax sweep``: the forward model on an experiment file.
 
     ehdjax simulate EXPERIMENT.toml --young-modulus-Pa 1.08e6 \
-        [--solid-viscosity-Pa-s 1.5e6] --out DIR [--force]
+        [--solid-viscosity-Pa-s 1.5e6] --out DIR [--no-plots] [--force] [--quiet]
     ehdjax sweep EXPERIMENT.toml --velocities-nm-per-s 50,100,200,400 \
         [--young-modulus-Pa 1.08e6] [--solid-viscosity-Pa-s ...] [--run N] \
-        [--duration-s ...] --out DIR [--force]
+        [--duration-s ...] --out DIR [--force] [--quiet]
 
-For each run it writes ``DIR/<stem>.csv`` (t_s, r_um, h_nm at every measured point, or on
-a default (t, r) grid for a run given only ``duration_s``), ``DIR/<stem>.force.csv``
-(t_s, F_N, x0_nm, h_center_nm) and ``DIR/<stem>.png``.
+``simulate`` solves every run of the experiment in one compiled program
+(``ehdjax._batch``) and writes, for each run, ``DIR/<stem>.csv`` (t_s, r_um, h_nm at every
+measured point, or on a default (t, r) grid for a run given only ``duration_s``),
+``DIR/<stem>.force.csv`` (t_s, F_N, x0_nm, h_center_nm) and, unless ``--no-plots``,
+``DIR/<stem>.png``; and ``DIR/summary.csv``, one row per run (run, name,
+velocity_nm_per_s, initial_gap_nm, status, t_final_s, steps, peak_strain, final_force_N,
+final_h_center_nm; ``peak_strain`` is the film's peak strain, see
+``ehdjax.peak_strain``). The CSV files are the same with and without plots.
 
 ``sweep`` runs one run's apparatus (its h00 and motor stop; the first run unless
 ``--run``) at each velocity, compiled once (``ehdjax._sweep.sweep``), and writes
@@ -16,6 +21,12 @@ a default (t, r) grid for a run given only ``duration_s``), ``DIR/<stem>.force.c
 t_final_s, steps; ``nan`` where there is no dimple or no long-time gap) and
 ``DIR/sweep.png`` (central gap against time at every velocity; h_inf and the dimple time
 against velocity).
+
+Both write into a temporary folder beside DIR, renamed into place once every file is
+written (``ehdjax._output``): an interrupted command leaves the previous DIR or none,
+never part of one. An existing non-empty DIR is refused (exit 2) unless ``--force``.
+Progress goes to stderr (``--quiet`` silences it), warnings as one line each
+(``ehdjax: warning: ...``), and stdout carries only the result summary.
 
 Exit codes: 0 every run (velocity) finished, 1 one stopped early (its files say up to
 where), 2 bad input (nothing written).
@@ -88,7 +99,11 @@ def _parser() -> argparse.ArgumentParser:
                      help="Kelvin-Voigt solid viscosity (omit for an elastic film)")
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     sim.add_argument("--grid-n", type=int, default=241, help="radial nodes (default 241)")
-    sim.add_argument("--force", action="store_true", help="overwrite existing output files")
+    sim.add_argument("--force", action="store_true",
+                     help="replace an existing output folder (only once the new one is "
+                          "complete)")
+    sim.add_argument("--no-plots", action="store_true", dest="no_plots",
+                     help="write the CSV files only (the same files, without the PNGs)")
     sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
     swp = sub.add_parser("sweep", help="run one run's apparatus at several velocities")
@@ -111,7 +126,9 @@ def _parser() -> argparse.ArgumentParser:
                           "solver step end)")
     swp.add_argument("--mode", choices=("auto", "vmap", "map"), default="auto",
                      help="how the lanes run (default auto: map on CPU, vmap on GPU)")
-    swp.add_argument("--force", action="store_true", help="overwrite existing output files")
+    swp.add_argument("--force", action="store_true",
+                     help="replace an existing output folder (only once the new one is "
+                          "complete)")
     swp.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return parser
 
@@ -134,37 +151,29 @@ def _join_negative_values(argv):
 
 def main(argv=None) -> int:
     args = _parser().parse_args(_join_negative_values(argv))
+    # Before anything imports JAX or equinox: threads, EQX_ON_ERROR, one-line warnings.
     from ._config import configure_for_cli, use_every_cpu_core
 
     if args.command == "sweep":
         use_every_cpu_core()  # lanes sharded one core each
-    configure_for_cli()
+    configure_for_cli("ehdjax")
+    from ._output import OutputExistsError
+
     try:
         if args.command == "simulate":
             return _simulate_command(args)
         if args.command == "sweep":
             return _sweep_command(args)
-    except UsageError as err:
+    except (UsageError, OutputExistsError) as err:
         print(f"ehdjax: error: {err}", file=sys.stderr)
         return 2
     return 2
 
 
 def _log(args, text: str) -> None:
+    """Progress: stderr, silenced by --quiet (stdout carries only the result summary)."""
     if not args.quiet:
         print(text, file=sys.stderr, flush=True)
-
-
-def check_output_files(out: Path, names, force: bool) -> None:
-    """Refuse to overwrite a user's results unless asked (before any work is done)."""
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a folder")
-    clash = [n for n in names if (out / n).exists()]
-    if clash and not force:
-        raise UsageError(
-            f"{out} already holds {', '.join(clash)}; pass --force to overwrite, "
-            "or choose another --out"
-        )
 
 
 def _simulate_command(args) -> int:
@@ -172,44 +181,97 @@ def _simulate_command(args) -> int:
 
     import numpy as np
 
+    from ._batch import FilmSpec, run_parameters, simulate_runs
+    from ._config import cache_dir
     from ._experiment import ExperimentError, load_experiment
-    from ._integrate import simulate
-    from ._runs import grid_for, sampling_for, scene_for, solid_for
-    from ._scene import SceneError
+    from ._layout import experiment_grid, run_sampling
+    from ._output import atomic_output, check_output_folder
 
+    start = time.perf_counter()
     try:
         experiment = load_experiment(args.experiment)
-        solid = solid_for(experiment, args.E, args.eta_s)
-        grid = grid_for(experiment, n=args.grid_n)
-    except (ExperimentError, SceneError, ValueError) as err:
+        grid = experiment_grid(experiment, n=args.grid_n)
+    except (ExperimentError, ValueError) as err:
         raise UsageError(str(err)) from None
-    names = []
-    for run in experiment.runs:
-        names += [f"{run.name}.csv", f"{run.name}.force.csv", f"{run.name}.png"]
-    check_output_files(args.out, names, args.force)
+    check_output_folder(args.out, args.force)  # before any work
 
-    results = []
+    film = FilmSpec(layer=experiment.thickness_m is not None,
+                    kelvin_voigt=args.eta_s is not None)
+    rows, samplings = [], []
     for run in experiment.runs:
-        scene = scene_for(experiment, run, solid)
         length = float(np.sqrt(2 * experiment.radius_m * run.initial_gap_m))
-        sampling = sampling_for(run, length)
+        sampling = run_sampling(run, length)
         if sampling.r_m.size and np.max(sampling.r_m) > grid.r[-1] * length:
             raise UsageError(f"{run.profiles_path}: radii beyond the domain")
-        start = time.perf_counter()
-        sol = simulate(scene, sampling.times, grid)
-        sol.h.block_until_ready()
-        _log(args, f"run {run.index} ({run.name}): {sol.message}; {int(sol.num_steps)} steps, "
-                   f"{time.perf_counter() - start:.2f} s")
-        results.append((run, sampling, sol))
+        if not sampling.times[-1] > 0:
+            raise UsageError(f"{run.profiles_path or args.experiment}: run {run.index} "
+                             f"({run.name}) has no save time after t = 0")
+        rows.append(run_parameters(
+            experiment.viscosity_Pa_s, experiment.radius_m, experiment.stiffness_N_per_m,
+            run.velocity_m_per_s, run.initial_gap_m, run.motor_stop_s, run.t_end_s,
+            args.E, experiment.poisson_ratio, experiment.thickness_m, args.eta_s))
+        samplings.append(sampling)
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    status = 0
-    for run, sampling, sol in results:
-        _write_run(args.out, experiment, run, sampling, sol)
+    _log(args, f"simulate: {len(rows)} run(s) of {args.experiment} in one program, grid "
+               f"n = {grid.n}")
+    solve_start = time.perf_counter()
+    sols = simulate_runs(film, rows, [s.times for s in samplings], grid, cache=cache_dir())
+    _log(args, f"solved {len(sols)} run(s) in {time.perf_counter() - solve_start:.2f} s "
+               "(compile or cache load included)")
+
+    from ._validity import warn_if_strained
+
+    summary, status = [], 0
+    for run, sol in zip(experiment.runs, sols):
+        strain = warn_if_strained(sol, experiment.thickness_m,
+                                  label=f"run {run.index} ({run.name}): ")
+        summary.append((run, sol, strain))
+        _log(args, f"run {run.index} ({run.name}): {sol.message}; {int(sol.num_steps)} steps")
         if not sol.finished:
             status = 1
-    _log(args, f"wrote {len(names)} files to {args.out}")
+
+    with atomic_output(args.out, args.force) as tmp:
+        for run, sampling, sol in zip(experiment.runs, samplings, sols):
+            _write_run(tmp, experiment, run, sampling, sol)
+        _write_summary(tmp / SUMMARY_FILE, summary)
+        if not args.no_plots:
+            _log(args, "plotting")
+            for run, sampling, sol in zip(experiment.runs, samplings, sols):
+                _plot_run(tmp / f"{run.name}.png", experiment, run, sampling, sol)
+        count = sum(1 for _ in tmp.iterdir())
+    for run, sol, strain in summary:
+        print(f"run {run.index} ({run.name}): {sol.message}; peak strain "
+              f"{100 * strain:.2g} %; final force {_final(sol.force, sol.valid):.4g} N")
+    print(f"wrote {count} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return status
+
+
+SUMMARY_FILE = "summary.csv"
+SUMMARY_COLUMNS = ("run", "name", "velocity_nm_per_s", "initial_gap_nm", "status",
+                   "t_final_s", "steps", "peak_strain", "final_force_N",
+                   "final_h_center_nm")
+
+
+def _final(values, valid) -> float:
+    import numpy as np
+
+    valid = np.asarray(valid)
+    return float(np.asarray(values)[valid][-1]) if valid.any() else float("nan")
+
+
+def _write_summary(path: Path, summary) -> None:
+    """One row per run: status, steps, the film's peak strain (dimensionless; the
+    small-strain bound is ``ehdjax.MAX_STRAIN``), final force and central gap."""
+    lines = [",".join(SUMMARY_COLUMNS)]
+    for run, sol, strain in summary:
+        lines.append(",".join([
+            str(run.index), run.name, f"{run.velocity_m_per_s * 1e9:.10g}",
+            f"{run.initial_gap_m * 1e9:.10g}", str(int(sol.status)),
+            f"{float(sol.t_final):.10g}", str(int(sol.num_steps)), f"{strain:.6g}",
+            f"{_final(sol.force, sol.valid):.10g}",
+            f"{_final(sol.h[:, 0], sol.valid) * 1e9:.10g}",
+        ]))
+    path.write_text("\n".join(lines) + "\n")
 
 
 SWEEP_FILES = ("sweep.csv", "sweep.png")
@@ -217,11 +279,11 @@ SWEEP_FILES = ("sweep.csv", "sweep.png")
 
 def _sweep_command(args) -> int:
     import time
-    import warnings
 
     import numpy as np
 
     from ._experiment import ExperimentError, load_experiment
+    from ._output import atomic_output, check_output_folder
     from ._runs import scene_for, solid_for
     from ._scene import SceneError
     from ._sweep import sweep, sweep_grid
@@ -247,37 +309,37 @@ def _sweep_command(args) -> int:
         grid = sweep_grid(fastest, duration, n=args.grid_n)
     except (ExperimentError, SceneError, ValueError) as err:
         raise UsageError(str(err)) from None
-    check_output_files(args.out, SWEEP_FILES, args.force)
+    check_output_folder(args.out, args.force)  # before any work
 
+    import jax
+
+    n_dev = min(len(jax.devices()), len(velocities)) if args.mode != "vmap" else 1
     _log(args, f"sweep: run {run.index} ({run.name}) of {args.experiment}, h00 = "
-               f"{run.initial_gap_m * 1e9:.6g} nm, {len(velocities)} velocities, "
-               f"0-{duration:g} s, grid n = {grid.n} (core {grid.r_core:g})")
+               f"{run.initial_gap_m * 1e9:.6g} nm, {len(velocities)} velocities in "
+               f"{n_dev} batch(es), 0-{duration:g} s, grid n = {grid.n} "
+               f"(core {grid.r_core:g})")
     start = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            result = sweep(scene, ts, velocities, "velocity", grid=grid, mode=args.mode)
-        except SceneError as err:
-            raise UsageError(str(err)) from None
-    for text in dict.fromkeys(str(w.message) for w in caught):  # each once, in order
-        print(f"ehdjax: warning: {text}", file=sys.stderr, flush=True)
+    try:
+        result = sweep(scene, ts, velocities, "velocity", grid=grid, mode=args.mode)
+    except SceneError as err:
+        raise UsageError(str(err)) from None
     _log(args, f"sweep ({result.mode}, {result.n_devices} device(s)): "
                f"{time.perf_counter() - start:.2f} s including compile")
     for v, steps, message in zip(args.velocities, result.steps, result.messages):
         _log(args, f"  V = {v:g} nm/s: {message}; {int(steps)} steps")
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    result.write_csv(args.out / "sweep.csv")
-    _plot_sweep(args.out / "sweep.png", run, result)
-    _log(args, f"wrote {len(SWEEP_FILES)} files to {args.out}")
+    with atomic_output(args.out, args.force) as tmp:
+        result.write_csv(tmp / "sweep.csv")
+        _plot_sweep(tmp / "sweep.png", run, result)
+    for v, td, h_inf, message in zip(args.velocities, result.dimple_time, result.h_inf,
+                                     result.messages):
+        print(f"V = {v:g} nm/s: {message}; dimple at {td:.4g} s, h_inf {h_inf * 1e9:.4g} nm")
+    print(f"wrote {len(SWEEP_FILES)} files to {args.out}")
     return 0 if bool(np.all(result.finished)) else 1
 
 
 def _plot_sweep(path: Path, run, result) -> None:
     import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import matplotlib.ticker
     import numpy as np
 
@@ -286,8 +348,9 @@ def _plot_sweep(path: Path, run, result) -> None:
     h0 = np.asarray(sol.h)[:, :, 0] * 1e9
     valid = np.asarray(sol.valid)
     v_nm = result.values * 1e9
-    fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 4.4))
-    cmap = plt.get_cmap("viridis")
+    fig = _figure(15, 4.4)
+    ax1, ax2, ax3 = fig.subplots(1, 3)
+    cmap = matplotlib.colormaps["viridis"]
     for i, v in enumerate(v_nm):
         color = cmap(i / max(1, len(v_nm) - 1))
         style = "-" if result.status[i] == 0 else "--"
@@ -321,17 +384,14 @@ def _plot_sweep(path: Path, run, result) -> None:
     against_v(ax3, result.dimple_time, "dimple time (s)", "dimple formation time")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _write_run(out: Path, experiment, run, sampling, sol) -> None:
     import numpy as np
 
-    from ._sampling import gap_at_points
-
     valid = np.asarray(sol.valid)
     keep = valid[sampling.time_index]
-    h = np.asarray(gap_at_points(sol, experiment.radius_m, sampling.time_index, sampling.r_m))
+    h = sol.gap_at(experiment.radius_m, sampling.time_index, sampling.r_m)
     t_pts = sampling.times[sampling.time_index]
     rows = np.column_stack([t_pts[keep], sampling.r_m[keep] * 1e6, h[keep] * 1e9])
     _write_csv(out / f"{run.name}.csv", "t_s,r_um,h_nm", rows, sol)
@@ -340,34 +400,37 @@ def _write_run(out: Path, experiment, run, sampling, sol) -> None:
         np.asarray(sol.h[:, 0])[valid] * 1e9,
     ])
     _write_csv(out / f"{run.name}.force.csv", "t_s,F_N,x0_nm,h_center_nm", force_rows, sol)
-    _plot_run(out / f"{run.name}.png", experiment, run, sampling, sol)
 
 
 def _write_csv(path: Path, header: str, rows, sol) -> None:
     import numpy as np
 
     comment = "" if sol.finished else f"# {sol.message}\n"
-    tmp = path.with_suffix(path.suffix + ".part")
-    with open(tmp, "w") as fh:
+    with open(path, "w") as fh:
         fh.write(comment + header + "\n")
         np.savetxt(fh, rows, delimiter=",", fmt="%.10g")
-    tmp.replace(path)
+
+
+def _figure(width: float, height: float):
+    """A matplotlib Figure without pyplot (no GUI backend, no global figure registry):
+    cheaper to import and draw; ``savefig`` renders PNGs through Agg."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height))
 
 
 def _plot_run(path: Path, experiment, run, sampling, sol) -> None:
     import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
 
     valid = np.asarray(sol.valid)
     r_um = np.asarray(sol.r) * 1e6
     r_lim = (np.max(sampling.r_m) * 1e6 * 1.1) if sampling.r_m.size else r_um[-1]
     inside = r_um <= r_lim
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig = _figure(11, 4.2)
+    ax1, ax2 = fig.subplots(1, 2)
     picks = np.unique(np.linspace(0, int(valid.sum()) - 1, 7).astype(int))
-    cmap = plt.get_cmap("viridis")
+    cmap = matplotlib.colormaps["viridis"]
     for k, i in enumerate(picks):
         color = cmap(k / max(1, len(picks) - 1))
         ax1.plot(r_um[inside], np.asarray(sol.h[i])[inside] * 1e9, color=color,
@@ -388,7 +451,6 @@ def _plot_run(path: Path, experiment, run, sampling, sol) -> None:
     ax2.set_title(sol.message)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,281 @@
+"""Every run of an experiment in one compiled program, kept on disk between processes.
+
+``ehdjax simulate`` solves all runs of an experiment with one program: each run's
+parameters are one row of a (runs, K) array, its save times one row of a (runs, B)
+array, and ``jax.lax.map`` solves the rows one after another. The save times of every
+run are padded to a common bucketed length B (the next power of two, at least 8) by
+extra times halfway along the widest gaps, which change nothing (saves come from the
+integrator's continuous extension and never force a step end) and are dropped again.
+A run that never stops its motor gets a stop after its end (twice its duration), which
+is the same motion, so that all runs have one pytree structure. So an experiment of
+any number of runs with up to B save times each is one program, and the same program
+serves every later call with the same apparatus structure, grid and bucket.
+
+Why a second cache beside JAX's persistent compilation cache: that cache is looked up
+by the lowered program, so every process still traces and lowers the whole solver
+(diffrax, lineax, equinox: about 1.3 s here) before it can find the compiled one, and
+imports them (0.4 s). This module stores the traced program as a ``jax.export``
+artifact (StableHLO, a documented, versioned serialisation) in
+``EHDJAX_CACHE_DIR/programs/``, keyed by everything it depends on: ehdjax's source, the
+versions of jax, jaxlib, equinox, diffrax, lineax and optimistix, the backend, the
+film model, the grid, the solver options and the array shapes. A later process
+deserialises it and compiles it, which the persistent compilation cache answers, so it
+never imports the solver at all. Any failure to read or write the artifact falls back
+to tracing, never to a wrong result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ._status import status_message
+
+# Output fields of the program, in order (a subset of ``Solution``'s, all arrays).
+_FIELDS = ("r", "h", "p", "w", "x0", "force", "valid", "status", "t_final", "num_steps",
+           "num_accepted", "num_rejected")
+_FORMAT = "ehdjax-simulate-runs-1"
+
+
+@dataclasses.dataclass(frozen=True)
+class RunResult:
+    """One run's solution on the host (numpy), with ``Solution``'s attribute names.
+
+    ``ts`` (T,) s; ``r`` (N,) m; ``h``, ``p``, ``w`` (T, N) in m, Pa, m; ``x0``,
+    ``force`` (T,) in m, N; ``valid`` (T,); ``status`` (0 finished, 1 minimum-gap floor,
+    2 step limit, 3 solver failure); ``t_final`` s; step counts.
+    """
+
+    ts: np.ndarray
+    r: np.ndarray
+    h: np.ndarray
+    p: np.ndarray
+    w: np.ndarray
+    x0: np.ndarray
+    force: np.ndarray
+    valid: np.ndarray
+    status: np.ndarray
+    t_final: np.ndarray
+    num_steps: np.ndarray
+    num_accepted: np.ndarray
+    num_rejected: np.ndarray
+
+    @property
+    def finished(self) -> bool:
+        return int(self.status) == 0
+
+    @property
+    def message(self) -> str:
+        return status_message(self.status, self.t_final)
+
+    @property
+    def h_center(self) -> np.ndarray:
+        return self.h[..., 0]
+
+    def gap_at(self, radius: float, time_index: np.ndarray, r_points: np.ndarray):
+        """Model gap (m) at measured points: ``ehdjax._sampling.gap_at_points`` in numpy
+        (the same formula; jnp on the host would compile a dozen tiny programs, about
+        0.5 s per process). ``time_index`` (P,) into ``ts``; ``r_points`` (P,) in m."""
+        r = self.r
+        j = np.clip(np.searchsorted(r, r_points, side="right") - 1, 0, r.shape[0] - 2)
+        lam = (r_points - r[j]) / (r[j + 1] - r[j])
+        w = (1.0 - lam) * self.w[time_index, j] + lam * self.w[time_index, j + 1]
+        return self.x0[time_index] + r_points**2 / (2.0 * radius) + w
+
+
+@dataclasses.dataclass(frozen=True)
+class FilmSpec:
+    """The film model as static structure: a bonded layer or a half-space, elastic or
+    Kelvin-Voigt. Its parameters (E Pa, nu, T m, eta_s Pa s) travel as traced values."""
+
+    layer: bool
+    kelvin_voigt: bool
+
+
+def bucket_length(count: int) -> int:
+    """Padded number of save times: the next power of two, at least 8."""
+    return max(8, 1 << max(0, int(count) - 1).bit_length())
+
+
+def pad_times(times: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
+    """``times`` (s, strictly increasing, last > 0) padded to ``length`` entries.
+
+    Each extra time halves the currently widest interval of [0, last] (between 0 and the
+    first time too), so the padded times stay strictly increasing inside the same span.
+    Returns (padded times, the index of each original time in them).
+    """
+    times = np.asarray(times, dtype=np.float64)
+    if times.size > length:
+        raise ValueError(f"{times.size} save times do not fit a bucket of {length}")
+    if not times[-1] > 0:
+        raise ValueError("a run needs a save time after t = 0")
+    points = list(times)
+    original = [True] * len(points)
+    while len(points) < length:
+        edges = [0.0] + points
+        gaps = np.diff(edges)
+        i = int(np.argmax(gaps))
+        points.insert(i, 0.5 * (edges[i] + edges[i + 1]))
+        original.insert(i, False)
+    return np.asarray(points), np.flatnonzero(original)
+
+
+def run_parameters(viscosity, radius, stiffness, velocity, initial_gap, motor_stop, t_end,
+                   young_modulus, poisson_ratio, thickness=None, solid_viscosity=None):
+    """One run's parameter row (SI units), in the order ``_scene_of`` reads it."""
+    stop = 2.0 * t_end if motor_stop is None else motor_stop  # after the end: same motion
+    row = [viscosity, radius, stiffness, velocity, initial_gap, stop, young_modulus,
+           poisson_ratio]
+    if thickness is not None:
+        row.append(thickness)
+    if solid_viscosity is not None:
+        row.append(solid_viscosity)
+    return row
+
+
+def _scene_of(film: FilmSpec, row):
+    from ._layer import BondedLayer
+    from ._scene import Drive, Fluid, Scene, Sphere
+    from ._solids import HalfSpace, KelvinVoigt
+
+    elastic = (BondedLayer(row[6], row[7], row[8]) if film.layer
+               else HalfSpace(row[6], row[7]))
+    solid = KelvinVoigt(elastic, row[-1]) if film.kelvin_voigt else elastic
+    return Scene(Fluid(row[0]), Sphere(row[1]), Drive(row[2], row[3], row[4], row[5]),
+                 solid)
+
+
+def _program(film: FilmSpec, grid, options):
+    """The traced function: parameters (R, K), times (R, B) -> the runs' fields."""
+    import jax
+
+    from ._integrate import _simulate
+
+    def run_all(params, ts):
+        def one(args):
+            row, t = args
+            sol = _simulate(_scene_of(film, row), t, grid, options)
+            return tuple(getattr(sol, name) for name in _FIELDS)
+
+        return jax.lax.map(one, (params, ts))
+
+    return run_all
+
+
+def simulate_runs(film: FilmSpec, rows: Sequence[Sequence[float]],
+                  times: Sequence[np.ndarray], grid, options=None,
+                  cache: str | os.PathLike | None = None) -> list[RunResult]:
+    """Solve several runs with one compiled program.
+
+    Args:
+        film: the film model's structure.
+        rows: one ``run_parameters`` row per run (SI units).
+        times: each run's save times in s (strictly increasing, >= 0, last > 0).
+        grid: the ``RadialGrid`` shared by the runs.
+        options: ``SolverOptions``; None (default) for the defaults, which keeps a
+            cached program from importing the solver at all.
+        cache: folder for the exported program (None: trace every time).
+
+    Returns one ``RunResult`` per run, at its own save times.
+    """
+    import jax.numpy as jnp
+
+    from ._config import require_x64
+
+    require_x64()
+    length = bucket_length(max(len(t) for t in times))
+    padded = [pad_times(t, length) for t in times]
+    params = jnp.asarray(np.asarray(rows, dtype=np.float64))
+    ts = jnp.asarray(np.stack([p for p, _ in padded]))
+    call = _compiled_call(film, grid, options, params, ts, cache)
+    out = [np.asarray(x) for x in call(params, ts)]
+    results = []
+    for i, (_, keep) in enumerate(padded):
+        fields = dict(zip(_FIELDS, (x[i] for x in out)))
+        for name in ("h", "p", "w", "x0", "force", "valid"):
+            fields[name] = fields[name][keep]
+        results.append(RunResult(ts=np.asarray(times[i], dtype=np.float64), **fields))
+    return results
+
+
+def _compiled_call(film, grid, options, params, ts, cache):
+    """``fn(params, ts)``: from the exported program on disk when there is one."""
+    import jax
+    from jax import export  # noqa: F401  (jax.export below)
+
+    path = None if cache is None else Path(cache) / "programs" / (
+        _key(film, grid, options, params.shape, ts.shape) + ".jaxexport")
+    exported = _read_exported(path)
+    if exported is None:
+        from ._integrate import _checks_without_callbacks
+
+        from ._integrate import SolverOptions
+
+        with _checks_without_callbacks():
+            fn = jax.jit(_program(film, grid, SolverOptions() if options is None else options))
+            if path is None:
+                return fn
+            try:
+                exported = jax.export.export(fn)(params, ts)
+                _write_atomically(path, exported.serialize())
+            except Exception:  # e.g. flatbuffers missing: trace-only, still correct
+                return fn
+    return jax.jit(exported.call)
+
+
+def _read_exported(path):
+    if path is None or not path.is_file():
+        return None
+    try:
+        from jax import export
+
+        return export.deserialize(bytearray(path.read_bytes()))
+    except Exception:  # a truncated or foreign file: trace again and rewrite it
+        return None
+
+
+def _write_atomically(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _key(film, grid, options, params_shape, ts_shape) -> str:
+    """Hash of everything the traced program depends on."""
+    import jax
+
+    h = hashlib.sha256()
+    for part in (_FORMAT, _source_digest(), _versions(), jax.default_backend(),
+                 repr(film), repr(grid), "default" if options is None else repr(options), repr(tuple(params_shape)),
+                 repr(tuple(ts_shape)), os.environ.get("EQX_ON_ERROR", "")):
+        h.update(str(part).encode())
+        h.update(b"\0")
+    return h.hexdigest()[:32]
+
+
+def _source_digest() -> str:
+    """Digest of ehdjax's own source: an edited solver never loads an old program."""
+    h = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _versions() -> str:
+    from importlib import metadata
+
+    names = ("jax", "jaxlib", "equinox", "diffrax", "lineax", "optimistix")
+    found = []
+    for name in names:
+        try:
+            found.append(f"{name}={metadata.version(name)}")
+        except metadata.PackageNotFoundError:
+            found.append(f"{name}=?")
+    return ",".join(found)

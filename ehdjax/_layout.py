@@ -1,0 +1,79 @@
+"""Where an experiment is solved and compared: its grid and each run's save times and
+points. numpy only, so that a command that finds its compiled program on disk never
+imports the solver (JAX's model classes, equinox, diffrax).
+
+The same rules as ``ehdjax._runs.grid_for`` and ``ehdjax._runs.sampling_for``, which the
+fit uses; ``tests/test_batch.py`` checks that the two give identical grids and samplings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ._experiment import Experiment, Run
+from ._grid import RadialGrid, layer_grid, make_grid
+
+# Runs without profiles are saved at this many times and radii.
+DEFAULT_SAVE_COUNT = 121
+DEFAULT_RADII = 101
+# Grid cores are multiples of this (in units of sqrt(2 R h00)), as in ehdjax._runs.
+_CORE_QUANTUM = 0.25
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSampling:
+    """Where a run is compared with the model.
+
+    ``times`` (T,) distinct save times in s; ``time_index`` (P,) and ``r_m`` (P,) give
+    each point; ``h_m`` (P,) the measured gaps in m (empty for a run without profiles).
+    """
+
+    times: np.ndarray
+    time_index: np.ndarray
+    r_m: np.ndarray
+    h_m: np.ndarray
+
+
+def run_sampling(run: Run, length_scale: float) -> RunSampling:
+    """Measured points of a run, or a default (t, r) grid when it has none.
+
+    ``length_scale`` is sqrt(2 R h00) in m: a run without profiles is saved out to twice
+    it, where the deformation lives.
+    """
+    if run.t_s.size:
+        times, index = np.unique(run.t_s, return_inverse=True)
+        return RunSampling(times, index.astype(np.int64), run.r_m, run.h_m)
+    times = np.linspace(0.0, run.t_end_s, DEFAULT_SAVE_COUNT)
+    radii = np.linspace(0.0, 2.0 * length_scale, DEFAULT_RADII)
+    tt, rr = np.meshgrid(np.arange(times.size), radii, indexing="ij")
+    return RunSampling(times, tt.ravel().astype(np.int64), rr.ravel(), np.zeros(0))
+
+
+def experiment_grid(experiment: Experiment, runs=None, n: int = 241) -> RadialGrid:
+    """Default grid covering every run's measured radii and its dimple.
+
+    Lengths are in units of each run's sqrt(2 R h00); the core (uniform spacing) reaches
+    past the largest measured radius and the expected rim ``sqrt(R V t / 2)``; a bonded
+    layer's core is refined to cells of at most half its thickness (``layer_grid``).
+    """
+    runs = experiment.runs if runs is None else runs
+    core = 1.5
+    for run in runs:
+        length = np.sqrt(2.0 * experiment.radius_m * run.initial_gap_m)
+        t_end = run.t_end_s if run.motor_stop_s is None else min(run.t_end_s, run.motor_stop_s)
+        rim = np.sqrt(experiment.radius_m * run.velocity_m_per_s * max(t_end, 0.0) / 2.0)
+        r_data = float(np.max(run.r_m)) if run.r_m.size else 0.0
+        core = max(core, 1.2 * rim / length, 1.1 * r_data / length)
+    # Rounded up to a quarter, so that experiments of similar extent share one grid and
+    # with it their compiled programs (the grid is static).
+    core = math.ceil(core / _CORE_QUANTUM - 1e-9) * _CORE_QUANTUM
+    r_max = max(10.0, 4.0 * core)
+    if experiment.thickness_m is not None:
+        thinnest = min(experiment.thickness_m
+                       / np.sqrt(2.0 * experiment.radius_m * run.initial_gap_m)
+                       for run in runs)
+        return layer_grid(n, thinnest, r_max=r_max, r_core=core)
+    return make_grid(n=n, r_max=r_max, r_core=core)

@@ -1,0 +1,97 @@
+"""All runs in one program (ehdjax._batch) and its numpy-only layout (ehdjax._layout)."""
+
+import warnings
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ehdjax as ej
+from ehdjax import _batch, _layout, _runs
+from ehdjax._experiment import load_experiment
+from ehdjax._sampling import gap_at_points
+
+EXAMPLE = "fitting/example/experiment.toml"
+
+LAYER_TOML = """[fluid]
+viscosity_Pa_s = 0.2
+[sphere]
+radius_m = 0.0175
+[spring]
+stiffness_N_per_m = 165.3
+[film]
+poisson_ratio = 0.5
+thickness_um = 330
+[[run]]
+velocity_nm_per_s = 137.0
+initial_gap_nm = 2500
+duration_s = 30
+[[run]]
+velocity_nm_per_s = 355.0
+initial_gap_nm = 2400
+duration_s = 20
+motor_stop_s = 12
+"""
+
+
+def _experiments(tmp_path):
+    (tmp_path / "layer.toml").write_text(LAYER_TOML)
+    return [load_experiment(EXAMPLE), load_experiment(tmp_path / "layer.toml")]
+
+
+def test_layout_matches_the_fits_grid_and_sampling(tmp_path):
+    # The command's numpy-only copy must stay the rule the fit uses (ehdjax._runs).
+    for exp in _experiments(tmp_path):
+        for n in (61, 241):
+            assert _layout.experiment_grid(exp, n=n) == _runs.grid_for(exp, n=n)
+        for run in exp.runs:
+            length = float(np.sqrt(2 * exp.radius_m * run.initial_gap_m))
+            a, b = _layout.run_sampling(run, length), _runs.sampling_for(run, length)
+            for name in ("times", "time_index", "r_m", "h_m"):
+                assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def test_pad_times_keeps_every_time_and_stays_increasing():
+    times = np.array([0.0, 1.0, 1.5, 10.0])
+    padded, keep = _batch.pad_times(times, 8)
+    assert padded.shape == (8,) and np.all(np.diff(padded) > 0)
+    assert np.array_equal(padded[keep], times)
+    assert padded[0] >= 0.0 and padded[-1] == 10.0
+    late, keep = _batch.pad_times(np.array([5.0, 6.0]), 8)  # room before the first time
+    assert np.all(np.diff(late) > 0) and late[0] > 0 and np.array_equal(late[keep], [5, 6])
+    assert [_batch.bucket_length(k) for k in (1, 8, 9, 31, 33)] == [8, 8, 16, 32, 64]
+    with pytest.raises(ValueError, match="after t = 0"):
+        _batch.pad_times(np.array([0.0]), 8)
+
+
+def test_one_program_equals_separate_solves(tmp_path):
+    # Two runs, one with a motor stop and one without, different numbers of save times:
+    # one padded, mapped program must give what simulate gives run by run, and a second
+    # call must load the exported program from the cache folder and give it again.
+    grid = ej.make_grid(n=41)
+    runs = [dict(velocity=137e-9, initial_gap=2.5e-6, stop=None, ts=np.linspace(0, 30, 7)),
+            dict(velocity=355e-9, initial_gap=2.4e-6, stop=12.0, ts=np.linspace(0, 20, 11))]
+    rows = [_batch.run_parameters(0.2, 0.0175, 165.3, r["velocity"], r["initial_gap"],
+                                  r["stop"], r["ts"][-1], 1.08e6, 0.5) for r in runs]
+    film = _batch.FilmSpec(layer=False, kelvin_voigt=False)
+    cache = tmp_path / "cache"
+    first = _batch.simulate_runs(film, rows, [r["ts"] for r in runs], grid, cache=cache)
+    assert len(list((cache / "programs").glob("*.jaxexport"))) == 1
+    again = _batch.simulate_runs(film, rows, [r["ts"] for r in runs], grid, cache=cache)
+    for r, one, two in zip(runs, first, again):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ej.ValidityWarning)
+            ref = ej.simulate(ej.paper_scene(velocity=r["velocity"],
+                                             initial_gap=r["initial_gap"],
+                                             motor_stop=r["stop"]), r["ts"], grid)
+        assert one.finished and int(one.num_steps) == int(ref.num_steps)
+        assert np.max(np.abs(one.h - np.asarray(ref.h))) < 1e-15  # m
+        assert np.max(np.abs(one.force - np.asarray(ref.force))) < 1e-12 * float(
+            np.max(np.asarray(ref.force)))
+        assert np.array_equal(one.h, two.h) and np.array_equal(one.ts, r["ts"])
+        # the numpy gap at measured points is ehdjax._sampling's formula
+        idx = np.array([0, 3, len(r["ts"]) - 1])
+        pts = np.array([0.0, 3e-5, 2e-4])
+        assert np.allclose(one.gap_at(0.0175, idx, pts),
+                           np.asarray(gap_at_points(one, 0.0175, jnp.asarray(idx),
+                                                    jnp.asarray(pts))), rtol=0, atol=1e-18)
