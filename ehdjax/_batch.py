@@ -151,18 +151,23 @@ def _scene_of(film: FilmSpec, row):
 
 
 def _program(film: FilmSpec, grid, options):
-    """The traced function: parameters (R, K), times (R, B) -> the runs' fields."""
+    """The traced function: parameters (R, K), times (R, B) and the grid's half-space
+    influence matrix (N, N_free) -> the runs' fields. The matrix is an argument, not a
+    constant baked into the program (``_kernel.matrix_operand``)."""
     import jax
 
     from ._integrate import _simulate
+    from ._kernel import matrix_operand
 
-    def run_all(params, ts):
+    def run_all(params, ts, matrix):
         def one(args):
             row, t = args
-            sol = _simulate(_scene_of(film, row), t, grid, options)
+            # _simulate.__wrapped__: traced inline, so the operand is this trace's argument
+            sol = _simulate.__wrapped__(_scene_of(film, row), t, grid, options)
             return tuple(getattr(sol, name) for name in _FIELDS)
 
-        return jax.lax.map(one, (params, ts))
+        with matrix_operand(grid, matrix):
+            return jax.lax.map(one, (params, ts))
 
     return run_all
 
@@ -192,8 +197,9 @@ def simulate_runs(film: FilmSpec, rows: Sequence[Sequence[float]],
     padded = [pad_times(t, length) for t in times]
     params = jnp.asarray(np.asarray(rows, dtype=np.float64))
     ts = jnp.asarray(np.stack([p for p, _ in padded]))
-    call = _compiled_call(film, grid, options, params, ts, cache)
-    out = [np.asarray(x) for x in call(params, ts)]
+    matrix = jnp.asarray(_matrix(grid, cache))
+    call = _compiled_call(film, grid, options, params, ts, matrix, cache)
+    out = [np.asarray(x) for x in call(params, ts, matrix)]
     results = []
     for i, (_, keep) in enumerate(padded):
         fields = dict(zip(_FIELDS, (x[i] for x in out)))
@@ -203,8 +209,35 @@ def simulate_runs(film: FilmSpec, rows: Sequence[Sequence[float]],
     return results
 
 
-def _compiled_call(film, grid, options, params, ts, cache):
-    """``fn(params, ts)``: from the exported program on disk when there is one."""
+def _matrix(grid, cache) -> np.ndarray:
+    """The grid's half-space influence matrix, from its cache file when there is one
+    (building it takes 0.2 s at N = 241; reading it, a millisecond)."""
+    from ._kernel import influence_matrix
+
+    if cache is None:
+        return influence_matrix(grid)
+    h = hashlib.sha256()
+    for part in (_FORMAT, _source_digest(), repr(grid)):
+        h.update(part.encode())
+        h.update(b"\0")
+    path = Path(cache) / "programs" / f"matrix-{h.hexdigest()[:32]}.npy"
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError):
+        pass
+    matrix = influence_matrix(grid)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.part.npy")
+        np.save(tmp, matrix, allow_pickle=False)
+        os.replace(tmp, path)
+    except OSError:
+        pass  # an unwritable cache only costs the build next time
+    return matrix
+
+
+def _compiled_call(film, grid, options, params, ts, matrix, cache):
+    """``fn(params, ts, matrix)``: from the exported program on disk when there is one."""
     import jax
     from jax import export  # noqa: F401  (jax.export below)
 
@@ -221,7 +254,7 @@ def _compiled_call(film, grid, options, params, ts, cache):
             if path is None:
                 return fn
             try:
-                exported = jax.export.export(fn)(params, ts)
+                exported = jax.export.export(fn)(params, ts, matrix)
                 _write_atomically(path, exported.serialize())
             except Exception:  # e.g. flatbuffers missing: trace-only, still correct
                 return fn

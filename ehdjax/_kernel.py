@@ -19,6 +19,7 @@ directly (scipy's ``ellipkm1``), never from m.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 
 import numpy as np
@@ -87,6 +88,35 @@ def _tail_integral(r_i: float, r_max: float) -> float:
     s, ws = _graded_rule(48, 3.0)
     u = 1.0 - s
     return float(np.sum(kernel_phi(r_i, r_max / u) * r_max * u**2 * ws))
+
+
+# grid -> the matrix as a traced operand, while ``matrix_operand`` is active.
+_OPERANDS: dict = {}
+
+
+@contextlib.contextmanager
+def matrix_operand(grid: RadialGrid, operand):
+    """While tracing, make ``influence_operand(grid)`` return ``operand`` (an argument of
+    the traced function) instead of the numpy matrix as a compile-time constant.
+
+    ``ehdjax._batch`` traces its cached program this way: the program then carries no
+    N x N constant (465 kB at N = 241), so it serialises, lowers and loads faster, and the
+    matrix is read from its own cache file.
+    """
+    _OPERANDS[grid] = operand
+    try:
+        yield
+    finally:
+        _OPERANDS.pop(grid, None)
+
+
+def influence_operand(grid: RadialGrid):
+    """The influence matrix for use in traced code: ``influence_matrix(grid)`` as a JAX
+    array, or the operand ``matrix_operand`` put in its place."""
+    import jax.numpy as jnp
+
+    operand = _OPERANDS.get(grid)
+    return jnp.asarray(influence_matrix(grid)) if operand is None else operand
 
 
 @functools.lru_cache(maxsize=32)

@@ -387,12 +387,11 @@ class BondedLayer(AbstractElastic):
         self.thickness = as_parameter(thickness, "BondedLayer.thickness [m]")
 
     def compliance(self, scales, grid):
-        from ._kernel import influence_matrix
+        from ._kernel import influence_operand
 
         correction = layer_correction_matrix(
             grid, self.thickness / scales.radius, self.poisson_ratio)
-        return half_space_factor(self, scales) * (jnp.asarray(influence_matrix(grid))
-                                                  + correction)
+        return half_space_factor(self, scales) * (influence_operand(grid) + correction)
 
 
 # --------------------------------------------------------------------------- grid

@@ -157,9 +157,9 @@ class HalfSpace(AbstractElastic):
         self.poisson_ratio = check_poisson(poisson_ratio, "HalfSpace.poisson_ratio")
 
     def compliance(self, scales, grid):
-        from ._kernel import influence_matrix
+        from ._kernel import influence_operand
 
-        return half_space_factor(self, scales) * jnp.asarray(influence_matrix(grid))
+        return half_space_factor(self, scales) * influence_operand(grid)
 
 
 class KelvinVoigt(AbstractSolid):
