@@ -21,7 +21,12 @@ spring compliance ``sigma = P L^2 / (k H)``::
     dp/dt = f(p) = B^{-1} (A(h) p + 1)
 
 and the analytic Jacobian ``J = B^{-1} (A(h) + D(h, p) B)``, ``D = d(A(h) p)/dh``
-(tridiagonal in h). The motor never stops here (the paper scene's runs).
+(tridiagonal in h). A motor that stops at ``t_stop`` (nondimensional) replaces t by
+min(t, t_stop) in h and the 1 in dp/dt by 0 after it (``solve_segments`` integrates the
+two pieces); the Jacobian is unchanged.
+
+It imports numpy, scipy and ehdjax's numpy-only modules (grid, kernel, experiment
+reader), never JAX: a plain numpy/scipy program.
 """
 
 from __future__ import annotations
@@ -41,7 +46,15 @@ if _ROOT not in sys.path:
 
 from ehdjax._grid import RadialGrid, make_grid  # noqa: E402
 from ehdjax._kernel import influence_matrix  # noqa: E402
-from ehdjax._solids import force_weights  # noqa: E402
+
+
+def force_weights(grid: RadialGrid) -> np.ndarray:
+    """``F = a . p_free`` (as ``ehdjax._solids.force_weights``, without importing JAX):
+    with the matched far field the outer tail adds ``pi r_max^2 p_N``."""
+    a = grid.force_weights.copy()
+    if grid.far_field == "matched":
+        a[-1] += np.pi * grid.r[-1] ** 2
+    return a[: grid.n_free]
 
 #: The paper's thick-film scene (Table S1), SI units.
 PAPER = dict(viscosity=0.2, radius=0.0175, stiffness=165.3, velocity=137e-9,
@@ -79,11 +92,12 @@ class HalfSpaceProblem:
     b_full: np.ndarray
     b_inv: np.ndarray
     a: np.ndarray
+    t_stop: float = np.inf
 
     @staticmethod
     def build(grid: RadialGrid, viscosity, radius, stiffness, velocity, initial_gap,
-              young_modulus, poisson_ratio) -> "HalfSpaceProblem":
-        """SI parameters: eta Pa s, R m, k N/m, V m/s, h00 m, E Pa, nu."""
+              young_modulus, poisson_ratio, motor_stop=None) -> "HalfSpaceProblem":
+        """SI parameters: eta Pa s, R m, k N/m, V m/s, h00 m, E Pa, nu, motor stop s."""
         big_h, big_l, big_t, big_p = scales(viscosity, radius, velocity, initial_gap)
         lam = 4.0 * (1.0 - poisson_ratio**2) * big_p * big_l / (np.pi * young_modulus * big_h)
         sigma = big_p * big_l**2 / (stiffness * big_h)
@@ -91,7 +105,9 @@ class HalfSpaceProblem:
         a = force_weights(grid)
         b_full = c + sigma * np.outer(np.ones(grid.n), a)
         b_inv = linalg.inv(b_full[: grid.n_free])
-        return HalfSpaceProblem(grid, big_h, big_l, big_t, big_p, sigma, c, b_full, b_inv, a)
+        t_stop = np.inf if motor_stop is None else motor_stop / big_t
+        return HalfSpaceProblem(grid, big_h, big_l, big_t, big_p, sigma, c, b_full, b_inv, a,
+                                t_stop)
 
     # ------------------------------------------------------------------ geometry
     def _precompute(self):
@@ -107,7 +123,7 @@ class HalfSpaceProblem:
 
     def h_of(self, t, p):
         """Nondimensional gap h at all N nodes."""
-        return 1.0 - t + self._r2 + self.b_full @ p
+        return 1.0 - min(t, self.t_stop) + self._r2 + self.b_full @ p
 
     def _full_p(self, p):
         n, m = self.grid.n, self.grid.n_free
@@ -157,7 +173,8 @@ class HalfSpaceProblem:
     def rate(self, t, p):
         """dp/dt (nondimensional), shape (N_free,)."""
         pf = self._full_p(p)
-        return self.b_inv @ (self.gap_rate(self.h_of(t, p), pf) + 1.0)
+        drive = 1.0 if t < self.t_stop else 0.0
+        return self.b_inv @ (self.gap_rate(self.h_of(t, p), pf) + drive)
 
     def jacobian(self, t, p):
         """Analytic ``d rate / dp = B^{-1} (A + D B)``, shape (N_free, N_free)."""
@@ -177,6 +194,12 @@ class HalfSpaceProblem:
         db[np.arange(1, m), np.arange(m - 1)] += al[1:m]
         db[np.arange(m - 1), np.arange(1, m)] += au[: m - 1]
         return self.b_inv @ db
+
+    def deflection_and_x0(self, t, p):
+        """SI film deflection w at all nodes (m) and undeformed central gap x0 (m)."""
+        w = (self.compliance @ p) * self.gap
+        x0 = (1.0 - min(t, self.t_stop) + self.sigma * float(self.a @ p)) * self.gap
+        return w, x0
 
     def fields(self, t, p):
         """SI fields of a state: (h at all nodes in m, force in N)."""
@@ -218,6 +241,27 @@ def solve_fields(n=201, rtol=1e-6, atol=1e-9, method="BDF", ts=None, grid=None,
     info = dict(nfev=int(sol.nfev), njev=int(sol.njev), nlu=int(sol.nlu),
                 nsteps=len(sol.sol.ts) - 1, status=int(sol.status), message=sol.message)
     return np.array(hs), np.array(fs), info
+
+
+def solve_segments(prob: HalfSpaceProblem, ts, rtol, atol, method="BDF"):
+    """Integrate from rest to ``ts`` (s), restarting at the motor stop (the rate jumps
+    there). Returns the states (T, N_free) at ``ts``, or raises on failure."""
+    t_hat = np.asarray(ts, float) / prob.time
+    ends = [0.0] + ([prob.t_stop] if 0.0 < prob.t_stop < t_hat[-1] else []) + [t_hat[-1]]
+    y0, states = np.zeros(prob.grid.n_free), []
+    for a, b in zip(ends[:-1], ends[1:]):
+        last = b == ends[-1]
+        sel = (t_hat >= a) & ((t_hat <= b) if last else (t_hat < b))
+        sol = integrate.solve_ivp(prob.rate, (a, b), y0, method=method,
+                                  t_eval=np.append(t_hat[sel], b) if not last else t_hat[sel],
+                                  rtol=rtol, atol=atol, jac=prob.jacobian)
+        if sol.status != 0:
+            raise RuntimeError(f"solve_ivp failed: {sol.message}")
+        ys = sol.y.T
+        if not last:
+            y0, ys = ys[-1], ys[:-1]
+        states.append(ys)
+    return np.concatenate(states)
 
 
 def solve_baseline(n=201, rtol=1e-6, atol=1e-9, method="BDF", ts=None, **params):

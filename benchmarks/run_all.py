@@ -31,6 +31,7 @@ SCRIPTS = {
     "fit": ("bench_fit.py", [], []),
     "sweep": ("bench_sweep.py", [], ["--quick"]),
     "startup": ("bench_startup.py", [], ["--repeats", "1"]),
+    "commands": ("bench_commands.py", [], ["--repeats", "1"]),
     "stress": ("stress.py", [], []),
     "paper_figures": ("paper_figures.py", [], []),
     "thin_film": ("thin_film.py", [], ["--quick"]),
@@ -197,6 +198,13 @@ def write_results_md() -> str:
                   f"{st['warm_cache']['before_first_step_s']:.2f} s before the first step "
                   f"(target < 2 s); importing JAX and ehdjax takes another "
                   f"{st['warm_cache']['import_s']:.2f} s", ""]
+
+    cm = _load("commands")
+    if cm:
+        sys.path.insert(0, _HERE)
+        from bench_commands import results_md_section
+
+        lines += results_md_section(cm, _machine_line)
 
     lines += ["## Other results", "",
               "- `benchmarks/STRESS.md`: extreme scenes (`python benchmarks/stress.py`).",
