@@ -148,10 +148,23 @@ def main(argv=None) -> int:
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
+    state = {}
+    for part in ("ehdjax", "fitting"):  # which code was timed
+        try:
+            state[f"git_dirty_{part}"] = bool(subprocess.run(
+                ["git", "status", "--porcelain", part], cwd=_ROOT, capture_output=True,
+                text=True).stdout.strip())
+        except OSError:
+            pass
+    try:
+        state["git_commit"] = subprocess.run(["git", "rev-parse", "HEAD"], cwd=_ROOT,
+                                             capture_output=True, text=True).stdout.strip()
+    except OSError:
+        pass
     medians = {n: {k: statistics.median(v) for k, v in t.items() if v}
                for n, t in times.items() if n not in skipped}
     result = dict(
-        machine=machine_info(), repeats=args.repeats,
+        machine=machine_info(), code=state, repeats=args.repeats,
         fit_repeats=args.fit_repeats or args.repeats, experiment=os.path.relpath(
             EXPERIMENT, _ROOT), young_modulus_Pa=float(E_PA), times_s=times,
         median_s=medians, skipped=skipped, max_h_difference_ehdjax_scipy_nm=diff,
@@ -197,6 +210,17 @@ def results_md_section(res, machine_line=None) -> list[str]:
         cold, warm = med[name].get("cold"), med[name].get("warm")
         ratio = f"{warm / scipy_warm:.2f}" if (warm and scipy_warm) else ""
         lines.append(f"| {label} | {cold:.2f} | {warm:.2f} | {ratio} |")
+    floor_j = med.get("bare_jax", {}).get("warm")
+    floor_s = med.get("bare_scipy", {}).get("warm")
+    sim = med.get("simulate_no_plots", {}).get("warm")
+    if sim and scipy_warm and floor_j and floor_s:
+        lines += ["", f"Above its own floor (a bare process of the same libraries), warm "
+                      f"`ehdjax simulate --no-plots` takes {sim - floor_j:.2f} s and the "
+                      f"numpy/scipy script {scipy_warm - floor_s:.2f} s; the difference in "
+                      f"whole-process time is mostly that of starting JAX ({floor_j:.2f} s) "
+                      f"against numpy and scipy ({floor_s:.2f} s)."]
+    if res.get("code", {}).get("git_dirty_fitting"):
+        lines += ["", "The fit-modulus rows were measured on uncommitted work in `fitting/`."]
     diff = res.get("max_h_difference_ehdjax_scipy_nm")
     if diff is not None:
         lines += ["", f"The ehdjax and numpy/scipy outputs differ by at most {diff:.2g} nm "
