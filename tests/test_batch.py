@@ -95,3 +95,19 @@ def test_one_program_equals_separate_solves(tmp_path):
         assert np.allclose(one.gap_at(0.0175, idx, pts),
                            np.asarray(gap_at_points(one, 0.0175, jnp.asarray(idx),
                                                     jnp.asarray(pts))), rtol=0, atol=1e-18)
+
+
+def test_one_program_for_a_viscoelastic_layer():
+    # The bonded layer adds its correction to the influence matrix, which the program
+    # takes as an argument: the Kelvin-Voigt layer must match its separate solve too.
+    grid = ej.layer_grid(33, 330e-6 / np.sqrt(2 * 0.0175 * 2.5e-6))
+    ts = np.linspace(0.0, 20.0, 9)
+    row = _batch.run_parameters(0.2, 0.0175, 165.3, 137e-9, 2.5e-6, None, 20.0, 1.08e6,
+                                0.5, 330e-6, 1.5e5)
+    (one,) = _batch.simulate_runs(_batch.FilmSpec(layer=True, kelvin_voigt=True), [row],
+                                  [ts], grid)
+    film = ej.KelvinVoigt(ej.BondedLayer(1.08e6, 0.5, 330e-6), 1.5e5)
+    ref = ej.simulate(ej.paper_scene(solid=film), ts, grid)
+    assert one.finished and int(one.num_steps) == int(ref.num_steps)
+    assert np.max(np.abs(one.h - np.asarray(ref.h))) < 1e-15  # m
+    assert np.max(np.abs(one.w - np.asarray(ref.w))) < 1e-15

@@ -225,6 +225,11 @@ def test_cli_sweep_end_to_end(tmp_path):
     assert data["status"].tolist() == [0, 0] and np.allclose(data["t_final_s"], 20.0)
     assert np.all(data["final_force_N"] > 0) and np.all(data["steps"] > 0)
     assert (out / "sweep.png").stat().st_size > 1000
+    # --quiet: no progress; stdout holds only the result summary, one line per velocity
+    assert ".py:" not in run.stderr and "Traceback" not in run.stderr
+    assert run.stdout.splitlines()[-1] == f"wrote 2 files to {out}"
+    assert [ln.split(":")[0] for ln in run.stdout.splitlines()[:-1]] == [
+        "V = 100 nm/s", "V = 400 nm/s"]
     again = _cli(tmp_path, "100,400")
     assert again.returncode == 2 and "--force" in again.stderr
 
