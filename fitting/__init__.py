@@ -1,15 +1,44 @@
-"""Fitting the film's modulus and viscosity to measured gap profiles, through ehdjax."""
+"""Fitting the film's modulus and viscosity to measured gap profiles, through ehdjax.
 
+``fit(load_experiment(path), FitSettings(...))`` returns a ``FitResult``: the headline
+model's parameters with standard errors, both models' chi^2 and the likelihood-ratio
+test between them, the numerical shift and its error, and ``valid``, the flag to check
+first. The pieces are public too: the bounded Levenberg-Marquardt step (an optax
+transformation), the model-free noise estimate and the boundary likelihood-ratio test.
+
+Names load on first use (PEP 562), so that ``fit-modulus`` can set up JAX and equinox
+(``ehdjax.configure_for_cli``) before either is imported.
+"""
+
+from importlib import import_module as _import_module
 from pathlib import Path as _Path
 
-from ehdjax._experiment import Experiment as Experiment
-from ehdjax._experiment import ExperimentError as ExperimentError
-from ehdjax._experiment import load_experiment as load_experiment
-
-from ._fit import FitResult as FitResult
-from ._fit import FitSettings as FitSettings
-from ._fit import fit as fit
-from ._fit import predict as predict
-from ._gauss_newton import levenberg_marquardt as levenberg_marquardt
-
 EXAMPLE = _Path(__file__).parent / "example" / "experiment.toml"
+
+# Public name -> the module that defines it.
+_EXPORTS = {
+    "Experiment": "ehdjax._experiment",
+    "ExperimentError": "ehdjax._experiment",
+    "load_experiment": "ehdjax._experiment",
+    "FitResult": "fitting._fit",
+    "FitSettings": "fitting._fit",
+    "fit": "fitting._fit",
+    "predict": "fitting._fit",
+    "bounded_levenberg_marquardt": "fitting._optimizer",
+    "summary": "fitting._report",
+    "likelihood_ratio": "fitting._uncertainty",
+    "model_free_noise": "fitting._uncertainty",
+}
+__all__ = ["EXAMPLE", *_EXPORTS]
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = getattr(_import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'fitting' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(__all__)

@@ -1,37 +1,50 @@
-"""Joint fit of E, the film viscosity eta_s and each run's h00 to measured gap profiles.
+"""Fit the film's E (and Kelvin-Voigt viscosity) to measured gap profiles, with error bars
+that mean what they say.
 
-The residuals ``h_model - h_measured`` (nm) of all runs are one vector; the free
-parameters live in unconstrained form (log E, log eta_s, and h00 offsets in nm); the
-Jacobian comes from forward-mode differentiation through the whole simulation (few
-parameters, many residuals), and a Levenberg-Marquardt step (an optax transformation,
-``_gauss_newton``) moves them. Runs are padded to common shapes and solved one after the
-other by ``lax.map`` inside one compiled function, so a fit compiles once.
+The sequence (``fit``):
+1. **Start.** E from a batched scan of elastic fits, 1 kPa..1 GPa, on a coarse grid.
+2. **Elastic fit** of log E and each free run's h00 (bounded Levenberg-Marquardt).
+3. **Numerical check** at the optimum: the residuals on grids of 2x and 4x the spacing
+   refinement at a tighter tolerance give the discretisation's effect on the residuals
+   (Richardson) and, by one Gauss-Newton step, on every parameter. The fit continues
+   with that correction (a defect-corrected fit) and reports it as ``numerical_shift``;
+   if its estimated error exceeds 0.2 of a standard error, the fit continues on the
+   finer grid.
+4. **Kelvin-Voigt fit** from the elastic optimum with tau = eta_s/E >= 0 (reachable
+   exactly), and when it stays far above the noise, from a few retardation times in one
+   batched evaluation.
+5. **Model choice**: the likelihood-ratio test of tau > 0 (boundary mixture). The
+   headline is the model the data support; for the elastic film eta_s gets a 95 % upper
+   bound from the profile likelihood.
+6. **Honesty**: the residual rms against the noise estimated without the model
+   (``misfit``), convergence, bounds for parameters the data cannot pin.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
-from typing import Callable, NamedTuple
+from typing import Callable
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 import ehdjax as ej
-from ehdjax._experiment import Experiment
-from ehdjax._integrate import _checks_without_callbacks
-from ehdjax._runs import grid_for, sampling_for
-from ehdjax._sampling import gap_at_points
+from ehdjax._experiment import Experiment, ExperimentError
+from ehdjax._runs import sampling_for
 
-from ._gauss_newton import adjust_damping, levenberg_marquardt
+from . import _uncertainty as unc
+from ._model import Batch, Model, fit_grid, make_batch, wider
+from ._optimizer import Minimum, gauss_newton_step, minimise, standard_errors
+from ._parameters import Layout, bounds, time_scale, trust_radius
 
-# A run without a motor stop gets one far beyond any experiment (s).
-_NO_STOP_S = 1e12
 # Relative standard error beyond which a parameter is reported as not identifiable.
 _IDENTIFIABLE_REL_ERR = 0.5
+# nm: residuals below this are never a misfit (the forward model's own accuracy).
+_MODEL_RESOLUTION_NM = 0.1
+# p-value below which the data support tau > 0.
+_LR_LEVEL = 0.05
+MODELS = ("auto", "elastic", "kelvin-voigt")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,69 +52,132 @@ class FitSettings:
     """What is free, where to start, how finely to solve, when to stop.
 
     Attributes:
+        model: "auto" (default: elastic, then Kelvin-Voigt, the headline chosen by a
+            likelihood-ratio test), "elastic" or "kelvin-voigt" (forced).
         fit_young_modulus: fit E (else hold it at ``young_modulus_start``).
-        fit_solid_viscosity: fit the Kelvin-Voigt eta_s; False with no start value
-            means an elastic film.
+        solid_viscosity_fixed: Pa s; hold eta_s at this value (implies Kelvin-Voigt).
         fit_initial_gap: fit each run's h00 as a nuisance parameter; None (default)
             frees it for the runs whose file does not give ``initial_gap_nm``.
         young_modulus_start: Pa; None scans 1 kPa..1 GPa for the best elastic fit.
-        solid_viscosity_start: Pa s; None starts at ``0.1 s * E``.
-        noise_nm: the measurement's noise if known (sets chi^2); None estimates it.
-        grid_n: radial nodes of the solver grid.
-        max_iterations: the fit stops there, marked not converged.
+        solid_viscosity_start: Pa s; None starts Kelvin-Voigt at the elastic optimum
+            (eta_s = 0).
+        noise_nm: the measurement's noise if known (sets chi^2 and the error bars);
+            None estimates it from the residuals.
+        grid_n: radial nodes of the first solver grid (the check may refine it).
+        numerical_check: estimate the discretisation's effect on the parameters and
+            correct for it (True, default).
+        numerical_tolerance: the largest estimated numerical error accepted, in
+            standard errors; beyond it the fit continues on a finer grid.
+        max_grid_n: the finest grid the check may use.
+        max_iterations: each fit stops there, marked not converged.
         step_tolerance: converged when the Gauss-Newton step of every parameter is
             below this fraction of its standard error.
-        rtol: the solver's tolerance (rtol = atol) in every evaluation.
-        unroll_stages: the solver's ``SolverOptions.unroll_stages``. False (default):
-            a fit runs few evaluations, so the compile of its forward-mode program
-            (much longer unrolled: ``benchmarks/bench_fit.py --unroll-stages``) matters
-            more than the time per step that unrolling saves.
+        rtol: the solver's tolerance (rtol = atol) in the fit; the check uses 1/100 of it.
+        unroll_stages: the solver's ``SolverOptions.unroll_stages`` (False: a fit runs
+            few evaluations, so a short compile matters more).
     """
 
+    model: str = "auto"
     fit_young_modulus: bool = True
-    fit_solid_viscosity: bool = True
+    solid_viscosity_fixed: float | None = None
     fit_initial_gap: bool | None = None
     young_modulus_start: float | None = None
     solid_viscosity_start: float | None = None
     noise_nm: float | None = None
-    grid_n: int = 121
+    grid_n: int = 81
+    numerical_check: bool = True
+    numerical_tolerance: float = 0.2
+    max_grid_n: int = 1000
     max_iterations: int = 30
     step_tolerance: float = 0.01
     rtol: float = 1e-6
     unroll_stages: bool = False
 
     def __post_init__(self):
-        for name in ("young_modulus_start", "solid_viscosity_start", "noise_nm"):
+        if self.model not in MODELS:
+            raise ValueError(f"model must be one of {MODELS}, got {self.model!r}")
+        for name in ("young_modulus_start", "noise_nm"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
+        for name in ("solid_viscosity_start", "solid_viscosity_fixed"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {v!r}")
+        if self.solid_viscosity_fixed is not None and self.model == "elastic":
+            raise ValueError("an elastic film has no solid viscosity to hold fixed")
         if not self.fit_young_modulus and self.young_modulus_start is None:
             raise ValueError("E is held fixed: give its value as young_modulus_start")
         if self.grid_n < 21:
             raise ValueError(f"grid_n must be >= 21, got {self.grid_n}")
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if not self.numerical_tolerance > 0:
+            raise ValueError("numerical_tolerance must be positive")
+
+
+@dataclasses.dataclass
+class ModelFit:
+    """One model fitted (and checked) on its grid; theta in the fit's own units."""
+
+    name: str  # "elastic" or "kelvin-voigt"
+    layout: Layout
+    fixed: tuple  # (log E, tau or eta_s) of what is not free
+    minimum: Minimum  # after the numerical correction, when there was one
+    grid_n: int
+    lower: np.ndarray
+    upper: np.ndarray
+    model: Model  # the residual model on grid_n (for bounds)
+    # (correction, its estimated error), nm, (R*P,) each: added to the grid_n residuals.
+    correction: tuple | None
+    numerical_shift: np.ndarray  # theta units: corrected minus uncorrected optimum
+    numerical_error: np.ndarray  # theta units: estimated error of that correction
+    numerical_passed: bool | None  # None: not checked
+    iterations: int = 0  # over every grid and correction
+
+
+    @property
+    def loss(self) -> float:
+        return self.minimum.loss
 
 
 @dataclasses.dataclass
 class FitResult:
-    """Fitted parameters (SI), their standard errors, and how the fit went."""
+    """Fitted parameters (SI), their standard errors, and how far to trust them.
 
+    ``valid`` is the one flag to check first: converged and no misfit. ``model`` is the
+    headline model; ``fits`` holds both models' chi^2 and parameters; the likelihood
+    ratio test says whether tau > 0 is supported.
+    """
+
+    model: str
     young_modulus_Pa: float
     young_modulus_stderr_Pa: float
-    solid_viscosity_Pa_s: float | None
-    solid_viscosity_stderr_Pa_s: float | None
+    solid_viscosity_Pa_s: float
+    solid_viscosity_stderr_Pa_s: float
+    solid_viscosity_upper_95_Pa_s: float | None
     initial_gap_nm: dict
     initial_gap_stderr_nm: dict
     parameter_names: list
     correlation: list
-    chi2_per_dof: float
     noise_nm: float
+    noise_model_free_nm: float | None
+    residual_rms_nm: float
+    chi2_per_dof: float
+    misfit: bool
+    fits: dict
+    likelihood_ratio: dict
+    grid_n: int
+    numerical_shift: dict
+    numerical_error: dict
+    numerical_check_passed: bool | None
     n_points: int
     n_parameters: int
     iterations: int
     converged: bool
     reason: str
+    valid: bool
+    warnings: list
     identifiability: dict
     loss_history: list
     wall_time_s: float
@@ -109,482 +185,512 @@ class FitResult:
     settings: dict
 
 
-class _Batch(NamedTuple):
-    """Runs padded to common shapes; every field has a leading run axis."""
+class _Context:
+    """What every model fit of one experiment shares: runs, batch, constants, timing."""
 
-    velocity: jax.Array  # (R,) m/s
-    h00: jax.Array  # (R,) m, the starting estimate
-    t_stop: jax.Array  # (R,) s
-    times: jax.Array  # (R, T) s
-    time_index: jax.Array  # (R, P)
-    r: jax.Array  # (R, P) m
-    h: jax.Array  # (R, P) m
-    mask: jax.Array  # (R, P) 1 for real points, 0 for padding
+    def __init__(self, experiment: Experiment, runs, settings: FitSettings, say):
+        self.experiment, self.runs, self.settings, self.say = experiment, runs, settings, say
+        self.batch: Batch = make_batch(runs)
+        self.n_points = int(np.sum(np.asarray(self.batch.mask)))
+        self.t_scale = time_scale(runs)
+        self.timing: dict = {}
+        self.models: list[Model] = []
+        self._grids: dict = {}
 
+    def grid(self, n: int):
+        if n not in self._grids:
+            self._grids[n] = fit_grid(self.experiment, self.runs, n)
+        return self._grids[n]
 
-def _batch(experiment: Experiment, runs) -> _Batch:
-    samplings = [sampling_for(run, 1.0) for run in runs]
-    n_t = max(s.times.size for s in samplings)
-    n_p = max(s.r_m.size for s in samplings)
+    def options(self, rtol: float):
+        return ej.SolverOptions(rtol=rtol, atol=rtol, adjoint="forward",
+                                unroll_stages=self.settings.unroll_stages)
 
-    def pad_times(t):
-        extra = t[-1] + 1e-3 * np.arange(1, n_t - t.size + 1)
-        return np.concatenate([t, extra])
+    def model(self, layout: Layout, fixed, n: int, rtol: float | None = None) -> Model:
+        m = Model(self.experiment, layout, self.batch, fixed, self.grid(n),
+                  self.options(self.settings.rtol if rtol is None else rtol))
+        self.models.append(m)
+        return m
 
-    def pad(x, fill=0.0):
-        return np.concatenate([x, np.full(n_p - x.size, fill, dtype=x.dtype)])
+    def timed(self, key: str):
+        ctx = self
 
-    return _Batch(
-        velocity=jnp.asarray([run.velocity_m_per_s for run in runs]),
-        h00=jnp.asarray([run.initial_gap_m for run in runs]),
-        t_stop=jnp.asarray([_NO_STOP_S if run.motor_stop_s is None else run.motor_stop_s
-                            for run in runs]),
-        times=jnp.asarray(np.stack([pad_times(s.times) for s in samplings])),
-        time_index=jnp.asarray(np.stack([pad(s.time_index, 0) for s in samplings])),
-        r=jnp.asarray(np.stack([pad(s.r_m) for s in samplings])),
-        h=jnp.asarray(np.stack([pad(s.h_m) for s in samplings])),
-        mask=jnp.asarray(np.stack([pad(np.ones(s.r_m.size)) for s in samplings])),
-    )
+        class _Timer:
+            def __enter__(self):
+                self.start = time.perf_counter()
 
+            def __exit__(self, *exc):
+                ctx.timing[key] = ctx.timing.get(key, 0.0) + time.perf_counter() - self.start
 
-class _Layout(NamedTuple):
-    """Which entries of theta are which parameter (static)."""
-
-    fit_e: bool
-    fit_eta: bool
-    viscoelastic: bool
-    free_gap_runs: tuple  # run positions whose h00 is free
-
-    def names(self, runs):
-        out = []
-        if self.fit_e:
-            out.append("log_E")
-        if self.fit_eta:
-            out.append("log_eta_s")
-        out += [f"h00_offset_nm[{runs[i].name}]" for i in self.free_gap_runs]
-        return out
-
-
-def _unpack(theta, layout: _Layout, fixed_log_e, fixed_log_eta, n_runs):
-    k = 0
-    log_e = fixed_log_e
-    if layout.fit_e:
-        log_e, k = theta[0], 1
-    log_eta = fixed_log_eta
-    if layout.fit_eta:
-        log_eta, k = theta[k], k + 1
-    offsets = jnp.zeros(n_runs)
-    if layout.free_gap_runs:
-        offsets = offsets.at[jnp.asarray(layout.free_gap_runs)].set(theta[k:])
-    return log_e, log_eta, offsets
-
-
-class _Constants(NamedTuple):
-    """The experiment's known apparatus values (hashable, so compiled fits are shared)."""
-
-    viscosity: float
-    radius: float
-    stiffness: float
-    poisson: float
-    thickness: float | None  # m; None for a half-space
-
-    @staticmethod
-    def of(experiment: Experiment) -> "_Constants":
-        thickness = None if experiment.thickness_m is None else float(experiment.thickness_m)
-        return _Constants(float(experiment.viscosity_Pa_s), float(experiment.radius_m),
-                          float(experiment.stiffness_N_per_m), float(experiment.poisson_ratio),
-                          thickness)
-
-    def elastic(self, young_modulus):
-        if self.thickness is None:
-            return ej.HalfSpace(young_modulus, self.poisson)
-        return ej.BondedLayer(young_modulus, self.poisson, self.thickness)
-
-
-def _run_residuals(consts: _Constants, layout: _Layout, grid, options):
-    """``f(material, offset, run) -> (res_nm (P,), ok)`` for one padded run.
-
-    ``material`` = (log E, log eta_s); ``offset`` = this run's h00 offset in nm.
-    """
-
-    def f(material, offset, run):
-        log_e, log_eta = material[0], material[1]
-        v, h00, t_stop, times, idx, r, h, mask = run
-        elastic = consts.elastic(jnp.exp(log_e))
-        solid = ej.KelvinVoigt(elastic, jnp.exp(log_eta)) if layout.viscoelastic else elastic
-        scene = ej.Scene(
-            fluid=ej.Fluid(consts.viscosity),
-            sphere=ej.Sphere(consts.radius),
-            drive=ej.Drive(consts.stiffness, v, h00 + 1e-9 * offset, t_stop),
-            solid=solid,
-        )
-        sol = ej.simulate(scene, times, grid, options)
-        model = gap_at_points(sol, consts.radius, idx, r)
-        ok = sol.status == 0
-        return jnp.where(ok, (model - h) * 1e9 * mask, jnp.nan), ok
-
-    return f
-
-
-def make_residuals(consts: _Constants, layout: _Layout, grid, options) -> Callable:
-    """``residuals(theta, batch, fixed_log_e, fixed_log_eta) -> (res_nm (R, P), ok (R,))``."""
-    f = _run_residuals(consts, layout, grid, options)
-
-    def residuals(theta, batch: _Batch, fixed_log_e, fixed_log_eta):
-        n_runs = batch.velocity.shape[0]
-        log_e, log_eta, offsets = _unpack(theta, layout, fixed_log_e, fixed_log_eta, n_runs)
-        material = jnp.stack([log_e, log_eta])
-        return jax.lax.map(lambda args: f(material, args[-1], args[:-1]),
-                           tuple(batch) + (offsets,))
-
-    return residuals
-
-
-@functools.lru_cache(maxsize=16)
-def _evaluator(consts: _Constants, layout: _Layout, grid, options):
-    """Compiled ``theta -> (loss, residuals, Jacobian)``; one compile per configuration.
-
-    Each run is differentiated only along the parameters it depends on (E, eta_s and
-    its own h00): forward mode costs a solve per tangent, so with R runs this is 3
-    tangents per run instead of 2 + R.
-    """
-    f = _run_residuals(consts, layout, grid, options)
-    n_material = int(layout.fit_e) + int(layout.fit_eta)
-
-    @jax.jit
-    def evaluate(theta, batch, fixed_log_e, fixed_log_eta):
-        n_runs = batch.velocity.shape[0]
-        log_e, log_eta, offsets = _unpack(theta, layout, fixed_log_e, fixed_log_eta, n_runs)
-        free_material = theta[:n_material]
-
-        def material_of(free):
-            k = 0
-            le, leta = log_e, log_eta
-            if layout.fit_e:
-                le, k = free[0], 1
-            if layout.fit_eta:
-                leta = free[k]
-            return jnp.stack([le, leta])
-
-        def one(args):
-            run, offset = args[:-1], args[-1]
-
-            def g(free, off):
-                res, ok = f(material_of(free), off, run)
-                return res, (res, ok)
-
-            (j_mat, j_off), (res, ok) = jax.jacfwd(g, argnums=(0, 1), has_aux=True)(
-                free_material, offset)
-            return res, ok, j_mat, j_off
-
-        res, ok, j_mat, j_off = jax.lax.map(one, tuple(batch) + (offsets,))
-        # Assemble the full Jacobian: material columns, then one h00 column per free run.
-        onehot = np.zeros((n_runs, len(layout.free_gap_runs)))
-        for col, run_index in enumerate(layout.free_gap_runs):
-            onehot[run_index, col] = 1.0
-        j_gap = j_off[:, :, None] * jnp.asarray(onehot)[:, None, :]
-        jac = jnp.concatenate([j_mat, j_gap], axis=2).reshape(-1, theta.shape[0])
-        r_flat = res.reshape(-1)
-        good = jnp.all(ok) & jnp.all(jnp.isfinite(r_flat)) & jnp.all(jnp.isfinite(jac))
-        loss = jnp.where(good, jnp.sum(jnp.where(good, r_flat, 0.0) ** 2), jnp.inf)
-        return loss, jnp.where(good, r_flat, 0.0), jnp.where(good, jac, 0.0)
-
-    return evaluate
+        return _Timer()
 
 
 def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
         progress: Callable[[str], None] | None = None) -> FitResult:
-    """Fit the film of ``experiment`` to its measured profiles (all runs jointly)."""
+    """Fit the film of ``experiment`` to its measured profiles (all runs jointly).
+
+    Raises ``ExperimentError`` when no run has profiles, ``RuntimeError`` when the model
+    cannot simulate the runs at any start value.
+    """
     ej.require_x64()
     started = time.perf_counter()
     say = progress or (lambda text: None)
     runs = [run for run in experiment.runs if run.t_s.size]
     if not runs:
-        raise ej._experiment.ExperimentError(
-            f"{experiment.path}: no run has measured profiles to fit")
+        raise ExperimentError(f"{experiment.path}: no run has measured profiles to fit")
+    ctx = _Context(experiment, runs, settings, say)
     free_gap = settings.fit_initial_gap
-    free_gap_runs = tuple(i for i, run in enumerate(runs)
-                          if (free_gap if free_gap is not None else not run.initial_gap_given))
-    viscoelastic = settings.fit_solid_viscosity or settings.solid_viscosity_start is not None
-    layout = _Layout(settings.fit_young_modulus, settings.fit_solid_viscosity,
-                     viscoelastic, free_gap_runs)
-    grid = grid_for(experiment, runs, n=settings.grid_n)
-    options = ej.SolverOptions(rtol=settings.rtol, atol=settings.rtol, adjoint="forward",
-                               unroll_stages=settings.unroll_stages)
-    batch = _batch(experiment, runs)
-    timing = {}
+    free_runs = tuple(i for i, run in enumerate(runs)
+                      if (free_gap if free_gap is not None else not run.initial_gap_given))
+    with ctx.timed("start_scan"):
+        e_start = settings.young_modulus_start or _scan_young_modulus(ctx)
+    with ctx.timed("noise_estimate"):
+        noise_free = unc.model_free_noise(runs)  # (nm, windows) or None
 
-    # Start values: E from a scan of elastic fits unless given.
-    t0 = time.perf_counter()
-    if settings.young_modulus_start is None:
-        e_start = _scan_young_modulus(experiment, runs, batch, say)
+    fits = {}
+    elastic_layout = Layout(settings.fit_young_modulus, False, "fixed_tau", free_runs,
+                            len(runs))
+    viscous = settings.model != "elastic"
+    if settings.solid_viscosity_fixed is None and settings.solid_viscosity_start is None:
+        say("elastic film:")
+        with ctx.timed("elastic_fit"):
+            fits["elastic"] = _fit_checked(ctx, "elastic", elastic_layout,
+                                           (math.log(e_start), 0.0),
+                                           _start_theta(elastic_layout, e_start, None))
+    if viscous:
+        mode = "fixed_eta" if settings.solid_viscosity_fixed is not None else "free"
+        kv_layout = Layout(settings.fit_young_modulus, True, mode, free_runs, len(runs))
+        x_fixed = settings.solid_viscosity_fixed if mode == "fixed_eta" else 0.0
+        if "elastic" in fits:
+            theta0 = _extend_with_tau(fits["elastic"], kv_layout)
+            log_e0 = fits["elastic"].fixed[0]
+        else:
+            tau0 = (settings.solid_viscosity_start or 0.0) / e_start
+            theta0, log_e0 = _start_theta(kv_layout, e_start, tau0), math.log(e_start)
+        say("Kelvin-Voigt film:")
+        with ctx.timed("kelvin_voigt_fit"):
+            fits["kelvin-voigt"] = _fit_viscous(ctx, kv_layout, (log_e0, x_fixed), theta0,
+                                                fits.get("elastic"), noise_free)
+
+    lr = _likelihood_ratio(fits, ctx)
+    if settings.model == "auto":
+        headline = "kelvin-voigt" if lr.get("viscous_supported") else "elastic"
     else:
-        e_start = settings.young_modulus_start
-    timing["start_scan"] = time.perf_counter() - t0
-    eta_start = settings.solid_viscosity_start or 0.1 * e_start
-    fixed_log_e = jnp.log(e_start)
-    fixed_log_eta = jnp.log(eta_start)
+        headline = "elastic" if settings.model == "elastic" else "kelvin-voigt"
+    if headline not in fits:  # a fixed or started eta_s skips the elastic fit
+        headline = "kelvin-voigt"
+    say(f"model: {headline}" + (f" (likelihood-ratio p = {lr['p_value']:.3g})"
+                                 if "p_value" in lr else ""))
+    with ctx.timed("bounds"):
+        result = _summarise(ctx, fits, headline, lr, noise_free)
+    result.wall_time_s = time.perf_counter() - started
+    evaluations = [t for m in ctx.models for t in m.evaluation_times]
+    result.timing_s = dict(ctx.timing, evaluations=len(evaluations),
+                           evaluation_median_s=float(np.median(evaluations)) if evaluations
+                           else None)
+    return result
 
+
+def _start_theta(layout: Layout, e_start, tau_start):
     theta = []
     if layout.fit_e:
         theta.append(math.log(e_start))
-    if layout.fit_eta:
-        theta.append(math.log(eta_start))
-    theta += [0.0] * len(free_gap_runs)
-    theta = jnp.asarray(theta, dtype=jnp.float64)
-    names = layout.names(runs)
-    if theta.size == 0:
-        raise ValueError("nothing to fit: every parameter is held fixed")
+    if layout.fit_tau:
+        theta.append(tau_start or 0.0)
+    return np.asarray(theta + [0.0] * len(layout.free_gap_runs), dtype=float)
 
-    compiled = _evaluator(_Constants.of(experiment), layout, grid, options)
 
-    evaluation_times = []
+def _extend_with_tau(elastic: ModelFit, kv_layout: Layout):
+    """The elastic optimum as a Kelvin-Voigt start: tau = 0, where both coincide. The
+    uncorrected optimum, since the Kelvin-Voigt fit starts on the uncorrected grid."""
+    theta = elastic.minimum.theta - elastic.numerical_shift
+    if not kv_layout.fit_tau:
+        return theta.copy()
+    k = kv_layout.index("tau_s")
+    return np.concatenate([theta[:k], [0.0], theta[k:]])
+
+
+def _describe(layout: Layout, fixed):
+    def describe(theta, loss):
+        log_e, tau, _ = layout.unpack(np.asarray(theta), fixed, layout.n_runs)
+        text = f"loss {loss:.6g} nm^2  E {math.exp(float(log_e)):.6g} Pa"
+        if layout.viscoelastic:
+            text += f"  tau {float(tau):.4g} s"
+        return text
+
+    return describe
+
+
+def _minimise(ctx: _Context, model: Model, theta, lower, upper, offset=None) -> Minimum:
+    s = ctx.settings
+    return minimise(model.jacobian, theta, lower, upper,
+                    trust_radius(model.layout, ctx.t_scale),
+                    dof=ctx.n_points - model.layout.size, step_tolerance=s.step_tolerance,
+                    max_iterations=s.max_iterations, say=lambda t: ctx.say("  " + t),
+                    describe=_describe(model.layout, model.fixed), offset=offset,
+                    noise_nm=s.noise_nm)
+
+
+def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
+                 correction=None) -> ModelFit:
+    """Fit on the first grid, then check and correct the discretisation; refine the grid
+    while the correction's estimated error exceeds the tolerance.
+
+    ``correction`` (nm) is a defect correction known in advance (the elastic film's, for
+    a Kelvin-Voigt fit that stays at tau = 0, where both models are the same function).
+    """
+    s = ctx.settings
+    lower, upper = bounds(layout, ctx.runs)
+    n = s.grid_n
+    theta = np.asarray(theta0, dtype=float)
+    iterations = 0
+    while True:
+        model = ctx.model(layout, fixed, n)
+        raw = _minimise(ctx, model, theta, lower, upper)
+        iterations += raw.iterations
+        if not raw.converged or not s.numerical_check:
+            return ModelFit(name, layout, fixed, raw, n, lower, upper, model, None,
+                            np.zeros_like(raw.theta), np.zeros_like(raw.theta), None,
+                            iterations)
+        with ctx.timed("numerical_check"):
+            if correction is None or _off_boundary(raw, layout):
+                corr, corr_error = _discretisation_correction(ctx, layout, fixed, n, raw)
+            else:
+                corr, corr_error = correction
+            if corr is None:
+                ctx.say("  numerical check failed: the refined grid did not solve")
+                return ModelFit(name, layout, fixed, raw, n, lower, upper, model, None,
+                                np.zeros_like(raw.theta), np.zeros_like(raw.theta), False,
+                                iterations)
+            start = np.clip(raw.theta + unc.gauss_newton_shift(
+                raw.jacobian, raw.residuals, corr, raw.theta, lower, upper), lower, upper)
+            if correction is not None and corr is correction[0]:
+                ctx.say("  (tau = 0: the elastic film's discretisation correction applies)")
+            ctx.say(f"  corrected for the discretisation (grids {n}, {2 * n - 1}, "
+                    f"{4 * n - 3}):")
+            fixed_fit = _minimise(ctx, model, start, lower, upper, offset=corr)
+            iterations += fixed_fit.iterations
+        error = unc.gauss_newton_shift(fixed_fit.jacobian, fixed_fit.residuals, corr_error,
+                                       fixed_fit.theta, lower, upper)
+        _, free = gauss_newton_step(fixed_fit.jacobian, fixed_fit.residuals, lower, upper,
+                                    fixed_fit.theta)
+        # Noise-free (synthetic) data would ask for a numerical error of zero: no noise
+        # is taken as smaller than the forward model's own resolution.
+        sigma2 = max(_sigma2(ctx, fixed_fit), _MODEL_RESOLUTION_NM**2)
+        se = standard_errors(fixed_fit.jacobian, sigma2, free)
+        passed = bool(np.all(np.abs(error) <= s.numerical_tolerance * se))
+        out = ModelFit(name, layout, fixed, fixed_fit, n, lower, upper, model,
+                       (corr, corr_error), fixed_fit.theta - raw.theta, error, passed,
+                       iterations)
+        ratio = np.max(np.abs(error) / np.where(se > 0, se, np.inf))
+        finer = 2 * n - 1
+        if passed or 4 * finer - 3 > s.max_grid_n or not fixed_fit.converged:
+            ctx.say(f"  numerical error {ratio:.2g} of a standard error "
+                    f"({'within' if passed else 'ABOVE'} {s.numerical_tolerance:g})")
+            return out
+        ctx.say(f"  numerical error {ratio:.2g} of a standard error: continuing on the "
+                f"finer grid N = {finer}")
+        n, theta, correction = finer, fixed_fit.theta, None
+
+
+def _off_boundary(minimum: Minimum, layout: Layout) -> bool:
+    """Whether a Kelvin-Voigt optimum left tau = 0 (else it is the elastic optimum)."""
+    k = layout.index("tau_s")
+    return k is None or minimum.theta[k] > 0
+
+
+def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
+    """Corrections (nm) of the N-grid residuals at the optimum, and their error.
+
+    The spacing: Richardson from grids of 2N and 4N nodes (``richardson_correction``).
+    The domain: the residuals with r_max doubled, the nodes otherwise the same
+    (``wider``); measured, its effect falls about as 1/r_max, so what doubling leaves is
+    taken as large as what it changed. Both at 1/100 of the fit's tolerance, which adds
+    the time integration's error.
+    """
+    tight = ctx.settings.rtol / 100.0
+    fine = []
+    for grid in (ctx.grid(2 * n - 1), ctx.grid(4 * n - 3), wider(ctx.grid(n))):
+        model = Model(ctx.experiment, layout, ctx.batch, fixed, grid, ctx.options(tight))
+        ctx.models.append(model)
+        loss, res = model.residuals(raw.theta)
+        if not math.isfinite(loss):
+            return None, None
+        fine.append(res)
+    c_spacing, error = unc.richardson_correction(raw.residuals, fine[0], fine[1])
+    c_domain = fine[2] - raw.residuals
+    return c_spacing + c_domain, error + c_domain
+
+
+def _fit_viscous(ctx: _Context, layout: Layout, fixed, theta0, elastic: ModelFit | None,
+                 noise_free) -> ModelFit:
+    """Kelvin-Voigt from ``theta0``; when the optimum stays far above the noise, from the
+    best of a few retardation times (decades around the data's time scale) as well."""
+    correction = elastic.correction if elastic is not None else None
+    result = _fit_checked(ctx, "kelvin-voigt", layout, fixed, theta0, correction)
+    k = layout.index("tau_s")
+    if k is None or not _misfit(ctx, result, noise_free, need_estimate=False):
+        return result
+    taus = ctx.t_scale * 10.0 ** np.arange(-2.0, 2.5, 1.0)
+    # The current optimum goes in the same batch: losses of one kind (uncorrected) compare.
+    candidates = np.repeat(result.minimum.theta[None, :], taus.size + 1, axis=0)
+    candidates[:-1, k] = taus
+    with ctx.timed("tau_scan"):
+        losses = result.model.losses(candidates)
+    best = int(np.argmin(np.where(np.isfinite(losses), losses, np.inf)))
+    ctx.say(f"  residuals above the noise: retardation times "
+            f"{', '.join(f'{t:.3g}' for t in taus)} s give losses "
+            f"{', '.join(f'{x:.4g}' for x in losses[:-1])} (optimum {losses[-1]:.4g}) nm^2")
+    if best == taus.size:
+        return result
+    ctx.say(f"  restarting from tau = {taus[best]:.3g} s")
+    again = _fit_checked(ctx, "kelvin-voigt", layout, fixed, candidates[best])
+    return again if again.loss < result.loss else result
+
+
+def _sigma2(ctx: _Context, mf_min: Minimum) -> float:
+    if ctx.settings.noise_nm is not None:
+        return ctx.settings.noise_nm**2
+    return mf_min.loss / max(1, ctx.n_points - mf_min.theta.size)
+
+
+def _rms(ctx: _Context, mf: ModelFit) -> float:
+    return math.sqrt(mf.loss / ctx.n_points)
+
+
+def _misfit(ctx: _Context, mf: ModelFit, noise_free, need_estimate=True) -> bool:
+    """Residuals far above the noise estimated without the model (``misfit_ratio``)."""
+    if noise_free is None:
+        return not need_estimate
+    sigma, windows = noise_free
+    return _rms(ctx, mf) > unc.misfit_ratio(windows) * max(sigma, _MODEL_RESOLUTION_NM)
+
+
+def _likelihood_ratio(fits: dict, ctx: _Context) -> dict:
+    if "elastic" not in fits or "kelvin-voigt" not in fits:
+        return {}
+    el, kv = fits["elastic"], fits["kelvin-voigt"]
+    if not kv.layout.fit_tau:
+        return {}
+    sigma2 = _sigma2(ctx, kv.minimum)
+    stat, p = unc.likelihood_ratio(el.loss, kv.loss, sigma2)
+    return {"statistic": stat, "p_value": p, "level": _LR_LEVEL,
+            "viscous_supported": bool(p < _LR_LEVEL),
+            "null_distribution": "0.5 chi2_0 + 0.5 chi2_1 (tau = 0 on the boundary)"}
+
+
+# --------------------------------------------------------------------------- summary
+
+
+def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict, noise_estimate
+               ) -> FitResult:
+    s = ctx.settings
+    noise_free = None if noise_estimate is None else noise_estimate[0]
+    mf = fits[headline]
+    m = mf.minimum
+    layout, fixed = mf.layout, mf.fixed
+    mask = ctx.batch.mask
+    keep = np.asarray(mask).reshape(-1) > 0
+    j = m.jacobian[keep]
+    sigma2 = _sigma2(ctx, m)
+    _, free = gauss_newton_step(m.jacobian, m.residuals, mf.lower, mf.upper, m.theta)
+    cov = np.zeros((m.theta.size, m.theta.size))
+    if np.any(free):
+        try:
+            cov[np.ix_(free, free)] = sigma2 * np.linalg.inv(j[:, free].T @ j[:, free])
+        except np.linalg.LinAlgError:
+            cov[np.ix_(free, free)] = np.inf
+    se = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    log_e, tau, offsets = layout.unpack(m.theta, fixed, len(ctx.runs))
+    e, tau = math.exp(float(log_e)), float(tau)
+    ie, it = layout.index("log_E"), layout.index("tau_s")
+    var_le = cov[ie, ie] if ie is not None else 0.0
+    e_se = e * math.sqrt(var_le)
+    eta = tau * e if layout.viscoelastic else 0.0
+    eta_se = 0.0
+    if it is not None:  # eta = tau E: the delta method with the tau-log E covariance
+        c_te = cov[it, ie] if ie is not None else 0.0
+        eta_se = math.sqrt(max(0.0, e**2 * cov[it, it] + eta**2 * var_le + 2 * e * eta * c_te))
+    names = layout.names([r.name for r in ctx.runs])
+    ident = {}
+    warnings_ = []
+    if ie is not None and not (math.isfinite(e_se) and e_se < _IDENTIFIABLE_REL_ERR * e):
+        bound = unc.profile_bound(mf.model.jacobian if mf.correction is None else
+                                  _corrected(mf), m.theta, m.loss,
+                                  unc.CHI2_ONE_SIDED_95 * sigma2, ie, -1.0, math.log(2.0),
+                                  mf.lower, mf.upper)
+        ident["E"] = {"identifiable": False, "lower_bound_95_Pa": math.exp(bound),
+                      "note": "the profiles hardly change with E: the data support only a "
+                              "lower bound"}
+        warnings_.append(f"E is not identifiable from these data: 95 % lower bound "
+                         f"{math.exp(bound):.3g} Pa")
+    elif ie is not None:
+        ident["E"] = {"identifiable": True}
+    upper_eta = _viscosity_upper_bound(ctx, fits, headline, sigma2)
+    if upper_eta is not None:
+        ident["eta_s"] = {"identifiable": False, "upper_bound_95_Pa_s": upper_eta,
+                          "note": "no viscous signature the data support: only an upper "
+                                  "bound"}
+    elif it is not None:
+        ident["eta_s"] = {"identifiable": bool(eta_se < _IDENTIFIABLE_REL_ERR * max(eta, 1e-300))}
+
+    h00, h00_se = {}, {}
+    free_cols = dict(zip(layout.free_gap_runs, range(layout.n_material, layout.size)))
+    for i, run in enumerate(ctx.runs):
+        h00[run.name] = run.initial_gap_m * 1e9 + float(offsets[i])
+        h00_se[run.name] = float(se[free_cols[i]]) if i in free_cols else 0.0
+
+    rms = _rms(ctx, mf)
+    misfit = _misfit(ctx, mf, noise_estimate)
+    if s.noise_nm is not None:
+        chi2 = rms**2 / s.noise_nm**2
+    elif noise_free is not None:
+        chi2 = (rms / noise_free) ** 2
+    else:
+        chi2 = float("nan")
+    if misfit:
+        warnings_.insert(0, f"MISFIT: residual rms {rms:.3g} nm is {rms / noise_free:.2g} x "
+                            f"the noise {noise_free:.3g} nm estimated without the model: a "
+                            "local minimum or a model that does not describe these data")
+    if noise_free is None:
+        warnings_.append("too few points per profile (< 7) to estimate the noise without "
+                         "the model: a misfit cannot be detected")
+    if mf.numerical_passed is False:
+        warnings_.append("the numerical error could not be brought below "
+                         f"{s.numerical_tolerance:g} standard errors within "
+                         f"max_grid_n = {s.max_grid_n}: see numerical_error")
+    converged = all(f.minimum.converged for f in fits.values())
+    reason = m.reason
+    for name, other in fits.items():
+        if not other.minimum.converged and name != headline:
+            reason = f"{name} fit: {other.minimum.reason}"
+    return FitResult(
+        model=headline,
+        young_modulus_Pa=e, young_modulus_stderr_Pa=e_se,
+        solid_viscosity_Pa_s=eta, solid_viscosity_stderr_Pa_s=eta_se,
+        solid_viscosity_upper_95_Pa_s=upper_eta,
+        initial_gap_nm=h00, initial_gap_stderr_nm=h00_se,
+        parameter_names=names,
+        correlation=np.where(np.isfinite(corr), corr, np.nan).tolist(),
+        noise_nm=math.sqrt(sigma2), noise_model_free_nm=noise_free, residual_rms_nm=rms,
+        chi2_per_dof=chi2, misfit=misfit,
+        fits={name: _fit_summary(ctx, f) for name, f in fits.items()},
+        likelihood_ratio=lr,
+        grid_n=mf.grid_n,
+        numerical_shift=_physical(mf, mf.numerical_shift, ctx),
+        numerical_error=_physical(mf, mf.numerical_error, ctx),
+        numerical_check_passed=mf.numerical_passed,
+        n_points=ctx.n_points, n_parameters=int(m.theta.size),
+        iterations=sum(f.iterations for f in fits.values()),
+        converged=converged, reason=reason, valid=converged and not misfit,
+        warnings=warnings_, identifiability=ident,
+        loss_history=[float(x) for x in m.history], wall_time_s=0.0, timing_s={},
+        settings=dataclasses.asdict(s),
+    )
+
+
+def _corrected(mf: ModelFit):
+    """The fit's Jacobian evaluator with its defect correction added to the residuals."""
+    corr = mf.correction[0]
 
     def evaluate(theta):
-        # The whole program, not only its simulate calls: derivative rules (the event's
-        # root find) are traced after those calls return. No callbacks, so the
-        # persistent cache can keep it.
-        t_eval = time.perf_counter()
-        with _checks_without_callbacks():
-            out = jax.block_until_ready(compiled(theta, batch, fixed_log_e, fixed_log_eta))
-        evaluation_times.append(time.perf_counter() - t_eval)
-        return out
+        loss, res, jac = mf.model.jacobian(theta)
+        if not math.isfinite(loss):
+            return loss, res, jac
+        res = res + corr
+        return float(res @ res), res, jac
 
-    optimizer = levenberg_marquardt()
-    opt_state = optimizer.init(theta)
-
-    t0 = time.perf_counter()
-    loss, res, jac = evaluate(theta)
-    loss = float(loss)
-    timing["compile_and_first_evaluation"] = time.perf_counter() - t0
-    if not math.isfinite(loss):
-        raise RuntimeError("the forward model failed at the start values; give "
-                           "young_modulus_start / solid_viscosity_start closer to the film")
-    history = [loss]
-    say(_progress_line(0, loss, theta, layout))
-    converged, reason = False, f"stopped after max_iterations = {settings.max_iterations}"
-    iterations = 0
-    t_iter = time.perf_counter()
-    rejected_in_row = 0
-    dof = max(1, int(np.sum(np.asarray(batch.mask))) - int(theta.size))
-    while iterations < settings.max_iterations:
-        if _gauss_newton_step_negligible(jac, res, loss, dof, settings.step_tolerance):
-            converged, reason = True, (f"Gauss-Newton step below {settings.step_tolerance:g} "
-                                       "of every standard error")
-            break
-        iterations += 1
-        grad = jac.T @ res
-        step, opt_state = optimizer.update(grad, opt_state, theta, jacobian=jac, residuals=res)
-        # A trust region on the raw step: at most a factor e in E or eta_s and 50 nm in
-        # h00 per iteration, so a far start cannot jump into a regime the data never saw.
-        limit = jnp.asarray([1.0] * (layout.fit_e + layout.fit_eta)
-                            + [50.0] * len(layout.free_gap_runs))
-        step = step * jnp.minimum(1.0, jnp.min(limit / jnp.maximum(jnp.abs(step), 1e-300)))
-        trial = theta + step
-        t_loss, t_res, t_jac = evaluate(trial)
-        t_loss = float(t_loss)
-        accepted = math.isfinite(t_loss) and t_loss <= loss
-        opt_state = adjust_damping(opt_state, accepted)
-        if accepted:
-            theta, loss, res, jac = trial, t_loss, t_res, t_jac
-            rejected_in_row = 0
-            history.append(loss)
-            say(_progress_line(iterations, loss, theta, layout))
-        else:
-            rejected_in_row += 1
-            why = "solver failed" if not math.isfinite(t_loss) else "loss rose"
-            say(f"iter {iterations:3d}  step rejected ({why}); damping "
-                f"{float(opt_state.damping):.1e}")
-            if rejected_in_row >= 8:
-                reason = ("eight rejected steps in a row: the loss is flatter than the "
-                          "solver's noise here; tighten the solver tolerance (rtol)")
-                break
-    timing["iterations"] = time.perf_counter() - t_iter
-    # Residuals and Jacobian of every run (the "gradient"), after the compiling call.
-    timing["evaluations"] = len(evaluation_times) - 1
-    if len(evaluation_times) > 1:
-        timing["evaluation_median_s"] = float(np.median(evaluation_times[1:]))
-
-    return _summarise(evaluate, loss, experiment, runs, settings, layout, names, theta, res,
-                      jac, batch,
-                      fixed_log_e, fixed_log_eta, history, iterations, converged, reason,
-                      time.perf_counter() - started, timing)
+    return evaluate
 
 
-def _gauss_newton_step_negligible(jac, res, loss, dof, fraction) -> bool:
-    """Converged when the undamped Gauss-Newton step is below ``fraction`` of every
-    parameter's standard error: iterating further cannot change the answer by a
-    meaningful amount (the criterion is in units of the data's own resolution)."""
-    j = np.asarray(jac)
-    jtj = j.T @ j
-    try:
-        step = -np.linalg.solve(jtj, j.T @ np.asarray(res))
-        se = np.sqrt(np.diag(np.linalg.inv(jtj)) * loss / dof)
-    except np.linalg.LinAlgError:
-        return False
-    return bool(np.all(np.isfinite(step)) and np.all(np.abs(step) <= fraction * se))
+def _viscosity_upper_bound(ctx: _Context, fits: dict, headline: str, sigma2: float):
+    """eta_s's 95 % upper bound (Pa s) when the headline is the elastic film: the profile
+    likelihood of the Kelvin-Voigt fit in tau, from its optimum upward."""
+    if headline != "elastic" or "kelvin-voigt" not in fits:
+        return None
+    kv = fits["kelvin-voigt"]
+    it = kv.layout.index("tau_s")
+    if it is None:
+        return None
+    m = kv.minimum
+    evaluate = kv.model.jacobian if kv.correction is None else _corrected(kv)
+    _, free = gauss_newton_step(m.jacobian, m.residuals, kv.lower, kv.upper, m.theta)
+    free_all = np.ones_like(free)
+    se_tau = standard_errors(m.jacobian, sigma2, free_all)[it]
+    first = max(1.64 * se_tau, 1e-3 * ctx.t_scale) if math.isfinite(se_tau) else ctx.t_scale
+    tau_u = unc.profile_bound(evaluate, m.theta, m.loss, unc.CHI2_ONE_SIDED_95 * sigma2, it,
+                              +1.0, first, kv.lower, kv.upper)
+    log_e, _, _ = kv.layout.unpack(m.theta, kv.fixed, kv.layout.n_runs)
+    return float(tau_u * math.exp(float(log_e)))
 
 
-def _progress_line(it, loss, theta, layout):
-    parts = [f"iter {it:3d}  loss {loss:.6g} nm^2"]
-    k = 0
-    if layout.fit_e:
-        parts.append(f"E {math.exp(float(theta[0])):.6g} Pa")
-        k = 1
-    if layout.fit_eta:
-        parts.append(f"eta_s {math.exp(float(theta[k])):.6g} Pa s")
-    return "  ".join(parts)
+def _fit_summary(ctx: _Context, mf: ModelFit) -> dict:
+    m = mf.minimum
+    log_e, tau, _ = mf.layout.unpack(m.theta, mf.fixed, mf.layout.n_runs)
+    e = math.exp(float(log_e))
+    out = {"E_Pa": e, "chi2_nm2": m.loss, "residual_rms_nm": _rms(ctx, mf),
+           "iterations": mf.iterations, "converged": m.converged, "grid_n": mf.grid_n}
+    if mf.layout.viscoelastic:
+        out["eta_s_Pa_s"] = float(tau) * e
+        out["tau_s"] = float(tau)
+    return out
 
 
-@functools.lru_cache(maxsize=8)
-def _scan_losses(consts: _Constants, grid):
-    """Compiled ``(log E values, batch) -> elastic loss per value``, shared between fits."""
-    layout = _Layout(True, False, False, ())
-    residuals = make_residuals(consts, layout, grid, ej.SolverOptions(rtol=1e-4, atol=1e-4))
+def _physical(mf: ModelFit, delta, ctx: _Context) -> dict:
+    """A theta-space vector (shift or error) in the parameters' own units."""
+    layout = mf.layout
+    log_e, tau, _ = layout.unpack(mf.minimum.theta, mf.fixed, layout.n_runs)
+    e, tau = math.exp(float(log_e)), float(tau)
+    ie, it = layout.index("log_E"), layout.index("tau_s")
+    d_le = float(delta[ie]) if ie is not None else 0.0
+    out = {"E_Pa": e * d_le}
+    if layout.viscoelastic:
+        d_tau = float(delta[it]) if it is not None else 0.0
+        out["eta_s_Pa_s"] = e * d_tau + tau * e * d_le
+    for col, i in enumerate(layout.free_gap_runs):
+        out[f"h00_nm[{ctx.runs[i].name}]"] = float(delta[layout.n_material + col])
+    return out
 
-    @jax.jit
-    def losses(log_es, batch):
-        def one(log_e):
-            res, ok = residuals(jnp.reshape(log_e, (1,)), batch, 0.0, 0.0)
-            return jnp.where(jnp.all(ok), jnp.sum(res**2), jnp.inf)
 
-        return jax.lax.map(one, log_es)
-
-    return losses
+# --------------------------------------------------------------------------- start
 
 
-def _scan_young_modulus(experiment, runs, batch, say) -> float:
-    """Best elastic E on a log grid 1 kPa..1 GPa (coarse grid, loose tolerance)."""
-    grid = grid_for(experiment, runs, n=61)
+def _scan_young_modulus(ctx: _Context) -> float:
+    """Best elastic E on a log grid 1 kPa..1 GPa (coarse grid, loose tolerance, h00 as
+    estimated), refined by a parabola through the best three; one batched call."""
+    layout = Layout(True, False, "fixed_tau", (), len(ctx.runs))
+    model = Model(ctx.experiment, layout, ctx.batch, (0.0, 0.0), ctx.grid(61), ej.SolverOptions(
+        rtol=1e-4, atol=1e-4))
     candidates = np.log(np.logspace(3, 9, 13))
-    losses = _scan_losses(_Constants.of(experiment), grid)
-    with _checks_without_callbacks():
-        values = np.asarray(losses(jnp.asarray(candidates), batch))
+    values = model.losses(candidates[:, None])
     if not np.any(np.isfinite(values)):
         raise RuntimeError("no modulus between 1 kPa and 1 GPa could simulate these runs")
-    best = int(np.nanargmin(np.where(np.isfinite(values), values, np.inf)))
-    # A parabola through the best three log-values refines the start.
+    best = int(np.argmin(np.where(np.isfinite(values), values, np.inf)))
     log_e = candidates[best]
     if 0 < best < len(candidates) - 1 and np.all(np.isfinite(values[best - 1:best + 2])):
         y0, y1, y2 = values[best - 1:best + 2]
         denom = y0 - 2 * y1 + y2
         if denom > 0:
             log_e += 0.5 * (y0 - y2) / denom * (candidates[1] - candidates[0])
-    say(f"start: scan of elastic fits gives E ~ {math.exp(log_e):.3g} Pa")
+    ctx.say(f"start: a scan of elastic fits gives E ~ {math.exp(log_e):.3g} Pa")
     return float(math.exp(log_e))
-
-
-def _summarise(evaluate, loss, experiment, runs, settings, layout, names, theta, res, jac, batch,
-               fixed_log_e, fixed_log_eta, history, iterations, converged, reason,
-               wall, timing) -> FitResult:
-    mask = np.asarray(batch.mask).reshape(-1) > 0
-    r = np.asarray(res)[mask]
-    j = np.asarray(jac)[mask]
-    n_points, n_par = r.size, int(theta.size)
-    dof = max(1, n_points - n_par)
-    noise = float(np.sqrt(np.sum(r**2) / dof))
-    sigma = settings.noise_nm if settings.noise_nm is not None else noise
-    chi2 = float(np.sum((r / sigma) ** 2) / dof)
-    jtj = j.T @ j
-    try:
-        cov = sigma**2 * np.linalg.inv(jtj)
-        if not np.all(np.isfinite(cov)):
-            raise np.linalg.LinAlgError
-    except np.linalg.LinAlgError:
-        cov = np.full((n_par, n_par), np.inf)
-    se = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(se, se)
-    theta = np.asarray(theta)
-    log_e, log_eta, offsets = _unpack(jnp.asarray(theta), layout, fixed_log_e, fixed_log_eta,
-                                      len(runs))
-    e = float(np.exp(log_e))
-    k = 0
-    ident = {}
-    e_se = 0.0
-    if layout.fit_e:
-        e_se = e * float(se[0])
-        ident["E"] = _identifiability(
-            float(se[0]), "lower",
-            lambda: _loss_bound(evaluate, theta, 0, -1.0, loss, sigma**2))
-        k = 1
-    eta = eta_se = None
-    if layout.viscoelastic:
-        eta = float(np.exp(log_eta))
-        eta_se = 0.0
-        if layout.fit_eta:
-            eta_se = eta * float(se[k])
-            ident["eta_s"] = _identifiability(
-                float(se[k]), "upper",
-                lambda k=k: _loss_bound(evaluate, theta, k, +1.0, loss, sigma**2))
-            k += 1
-    h00 = {}
-    h00_se = {}
-    free = dict(zip(layout.free_gap_runs, range(k, k + len(layout.free_gap_runs))))
-    for i, run in enumerate(runs):
-        h00[run.name] = run.initial_gap_m * 1e9 + float(offsets[i])
-        h00_se[run.name] = float(se[free[i]]) if i in free else 0.0
-    return FitResult(
-        young_modulus_Pa=e, young_modulus_stderr_Pa=e_se,
-        solid_viscosity_Pa_s=eta, solid_viscosity_stderr_Pa_s=eta_se,
-        initial_gap_nm=h00, initial_gap_stderr_nm=h00_se,
-        parameter_names=names,
-        correlation=np.where(np.isfinite(corr), corr, np.nan).tolist(),
-        chi2_per_dof=chi2, noise_nm=noise, n_points=n_points, n_parameters=n_par,
-        iterations=iterations, converged=converged, reason=reason, identifiability=ident,
-        loss_history=[float(x) for x in history], wall_time_s=wall, timing_s=timing,
-        settings=dataclasses.asdict(settings),
-    )
-
-
-def _identifiability(rel_se: float, bound: str, profile_bound) -> dict:
-    """Whether the data pin a log-parameter, and a 95 % one-sided bound when they don't.
-
-    The bound comes from the loss itself (``profile_bound``: where the sum of squares has
-    risen by 2.71 sigma^2, the one-sided 95 % point of a chi^2 with one degree of
-    freedom), because a linearisation is meaningless exactly when the parameter is not
-    pinned.
-    """
-    if math.isfinite(rel_se) and rel_se < _IDENTIFIABLE_REL_ERR:
-        return {"identifiable": True}
-    value = profile_bound()
-    if bound == "lower":
-        return {"identifiable": False, "lower_bound_95": value,
-                "note": "the profiles hardly change with this parameter: only a lower "
-                        "bound is supported by the data"}
-    return {"identifiable": False, "upper_bound_95": value,
-            "note": "no viscous signature in the data: only an upper bound is supported"}
-
-
-def _loss_bound(evaluate, theta, index, direction, loss, sigma2):
-    """Walk log-parameter ``index`` by factors of 2 in ``direction`` until the loss rises
-    by 2.71 sigma^2; the crossing (interpolated in log) as the parameter's value."""
-    theta = np.asarray(theta, dtype=float)
-    target = loss + 2.71 * sigma2
-    previous = (theta[index], loss)
-    for step in range(1, 41):
-        trial = theta.copy()
-        trial[index] = theta[index] + direction * step * math.log(2.0)
-        value = float(evaluate(jnp.asarray(trial))[0])
-        if not math.isfinite(value) or value >= target:
-            if not math.isfinite(value):
-                return float(math.exp(previous[0]))
-            x0, y0 = previous
-            frac = (target - y0) / (value - y0)
-            return float(math.exp(x0 + frac * (trial[index] - x0)))
-        previous = (trial[index], value)
-    return float(math.exp(previous[0]))
 
 
 def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float | None,
             initial_gaps_nm: dict | None = None, grid_n: int = 121):
-    """Model solutions of every profiled run at the given parameters (for plots)."""
-    out = {}
-    from ehdjax._runs import scene_for, solid_for
+    """Model solutions of every profiled run at the given parameters (for plots).
 
+    Returns ``{run name: (sampling, Solution, model gaps (P,) in m)}``.
+    """
+    from ehdjax._runs import scene_for, solid_for
+    from ehdjax._sampling import gap_at_points
+
+    out = {}
     runs = [run for run in experiment.runs if run.t_s.size]
-    grid = grid_for(experiment, runs, n=grid_n)
-    solid = solid_for(experiment, young_modulus, solid_viscosity)
+    grid = fit_grid(experiment, runs, grid_n)
+    solid = solid_for(experiment, young_modulus, solid_viscosity or None)
     for run in runs:
         gap = None if not initial_gaps_nm else initial_gaps_nm[run.name] * 1e-9
         s = sampling_for(run, 1.0)

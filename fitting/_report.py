@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -75,40 +76,111 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
 
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.semilogy(np.arange(len(result.loss_history)), result.loss_history, "o-")
-    ax.set_xlabel("accepted iteration")
+    ax.set_xlabel("iteration (headline fit, lowest loss so far)")
     ax.set_ylabel("sum of squared residuals (nm^2)")
     fig.tight_layout()
     fig.savefig(out / "loss.png", dpi=110)
     plt.close(fig)
 
 
-def write_report(experiment, result, payload) -> str:
-    """A short markdown report of the fit."""
+def write_report(result, payload, plots: bool = True) -> str:
+    """A short markdown report of the fit: the result, what it is worth, the plots."""
     lines = [f"# Fit of `{payload['experiment']}`", ""]
-    lines.append(f"- E = {result.young_modulus_Pa:.6g} +- {result.young_modulus_stderr_Pa:.2g} Pa")
-    if result.solid_viscosity_Pa_s is not None:
-        lines.append(f"- eta_s = {result.solid_viscosity_Pa_s:.6g} +- "
-                     f"{result.solid_viscosity_stderr_Pa_s:.2g} Pa s")
-    for name, h in result.initial_gap_nm.items():
-        lines.append(f"- h00[{name}] = {h:.3f} +- {result.initial_gap_stderr_nm[name]:.2g} nm")
-    lines += ["", f"- points: {result.n_points}, free parameters: {result.n_parameters}",
-              f"- noise (from residuals): {result.noise_nm:.4g} nm; chi^2/dof = "
-              f"{result.chi2_per_dof:.4g}",
-              f"- {'converged' if result.converged else 'NOT converged'}: {result.reason} "
-              f"after {result.iterations} iterations, {result.wall_time_s:.1f} s",
-              ""]
-    for name, info in result.identifiability.items():
-        if not info["identifiable"]:
-            lines.append(f"- **{name} is not identifiable** from these data: {info['note']} "
-                         f"({', '.join(f'{k} = {v:.3g}' for k, v in info.items() if 'bound' in k)})")
-    lines += ["", "Parameter correlation (Gauss-Newton at the optimum):", "",
+    if not result.valid:
+        lines += ["**This is not a result**: " + summary(result).splitlines()[0]
+                  .replace("NOT A RESULT: ", ""), ""]
+    lines += ["```", summary(result), "```", ""]
+    lines += ["## Models", "", "| model | E (Pa) | eta_s (Pa s) | chi^2 (nm^2) | rms (nm) | grid N |",
+              "|---|---|---|---|---|---|"]
+    for name, f in result.fits.items():
+        eta = f"{f['eta_s_Pa_s']:.4g}" if "eta_s_Pa_s" in f else "-"
+        lines.append(f"| {name}{' (headline)' if name == result.model else ''} | "
+                     f"{f['E_Pa']:.6g} | {eta} | {f['chi2_nm2']:.6g} | "
+                     f"{f['residual_rms_nm']:.4g} | {f['grid_n']} |")
+    lr = result.likelihood_ratio
+    if "p_value" in lr:
+        lines += ["", f"Likelihood-ratio test of tau = eta_s/E > 0: statistic {lr['statistic']:.4g}, "
+                      f"p = {lr['p_value']:.3g} against {lr['null_distribution']}; the viscous "
+                      f"term is {'supported' if lr['viscous_supported'] else 'not supported'} "
+                      f"at the {lr['level']:g} level."]
+    lines += ["", "## Numerical check", "",
+              f"Grid N = {result.grid_n}. The discretisation's effect on each parameter, "
+              "estimated from two refined grids (Richardson) and corrected for, and the "
+              "estimated error of that correction:", "",
+              "| parameter | numerical shift | its error |", "|---|---|---|"]
+    for key, value in result.numerical_shift.items():
+        lines.append(f"| {key} | {value:+.4g} | {abs(result.numerical_error.get(key, 0.0)):.2g} |")
+    noise = result.noise_model_free_nm
+    lines += ["", "## Noise", "",
+              f"- residual rms {result.residual_rms_nm:.4g} nm; noise estimated without the "
+              f"model {'unknown' if noise is None else f'{noise:.4g} nm'}; "
+              f"chi^2/dof = {result.chi2_per_dof:.4g}" + (" (misfit)" if result.misfit else ""),
+              f"- points: {result.n_points}, free parameters: {result.n_parameters}",
+              f"- {'converged' if result.converged else 'NOT converged'}: {result.reason}; "
+              f"{result.iterations} iterations", f"- took {result.wall_time_s:.1f} s", ""]
+    for text in result.warnings:
+        lines.append(f"- **warning**: {text}")
+    lines += ["", "Parameter correlation (Gauss-Newton, headline model):", "",
               "| | " + " | ".join(result.parameter_names) + " |",
               "|---" * (len(result.parameter_names) + 1) + "|"]
     for name, row in zip(result.parameter_names, result.correlation):
         lines.append(f"| {name} | " + " | ".join(f"{x:.3f}" for x in row) + " |")
     lines += ["", "Standard errors assume independent Gaussian noise of the estimated size and "
-              "a correct model; they do not include the model's own discretisation error "
-              "(see the README).", "",
-              "![profiles](profiles.png)", "![central gap](central_gap.png)",
-              "![residuals](residuals.png)", "![loss](loss.png)", ""]
+              "a correct model; the numerical error is checked against them (above)."]
+    if plots:
+        lines += ["", "![profiles](profiles.png)", "![central gap](central_gap.png)",
+                  "![residuals](residuals.png)", "![loss](loss.png)"]
+    return "\n".join(lines) + "\n"
+
+
+def summary(result) -> str:
+    """The result in a few lines; a result that is not one says so first, on every number."""
+    lines = []
+    tag = ""
+    if not result.converged:
+        lines.append(f"NOT A RESULT: the fit did not converge ({result.reason})")
+        tag = "  (not a result)"
+    elif result.misfit:
+        lines.append(f"NOT A RESULT: residual rms {result.residual_rms_nm:.3g} nm against a "
+                     f"noise of {result.noise_model_free_nm:.3g} nm estimated without the "
+                     "model: a local minimum or a wrong model")
+        tag = "  (not a result)"
+    lines.append(f"model {result.model}" + _lr_text(result))
+    e_info = result.identifiability.get("E", {})
+    if e_info.get("identifiable", True):
+        lines.append(f"E     = {result.young_modulus_Pa:.6g} +- "
+                     f"{result.young_modulus_stderr_Pa:.2g} Pa{tag}")
+    else:
+        lines.append(f"E     > {e_info['lower_bound_95_Pa']:.3g} Pa (95 %; E is not "
+                     f"identifiable from these data){tag}")
+    if result.model == "kelvin-voigt":
+        lines.append(f"eta_s = {result.solid_viscosity_Pa_s:.6g} +- "
+                     f"{result.solid_viscosity_stderr_Pa_s:.2g} Pa s{tag}")
+    elif result.solid_viscosity_upper_95_Pa_s is not None:
+        bound = result.solid_viscosity_upper_95_Pa_s
+        lines.append(f"eta_s < {bound:.3g} Pa s (95 %; no viscous signature supported)"
+                     if math.isfinite(bound) else
+                     "eta_s not bounded by these data (no viscous signature supported)")
+    for name, h in result.initial_gap_nm.items():
+        lines.append(f"h00[{name}] = {h:.2f} +- {result.initial_gap_stderr_nm[name]:.2g} nm{tag}")
+    noise = (f"model-free noise {result.noise_model_free_nm:.3g} nm"
+             if result.noise_model_free_nm is not None else "model-free noise unknown")
+    lines.append(f"residual rms {result.residual_rms_nm:.3g} nm, {noise}, "
+                 f"chi2/dof {result.chi2_per_dof:.3g}")
+    shift = result.numerical_shift.get("E_Pa", 0.0)
+    check = {True: "checked", False: "ABOVE tolerance", None: "not checked"}[
+        result.numerical_check_passed]
+    lines.append(f"grid N = {result.grid_n}, numerical shift of E {shift:+.3g} Pa "
+                 f"(error {abs(result.numerical_error.get('E_Pa', 0.0)):.2g} Pa, {check}); "
+                 f"{result.iterations} iterations")
+    lines.append(f"took {result.wall_time_s:.1f} s")
     return "\n".join(lines)
+
+
+def _lr_text(result) -> str:
+    lr = result.likelihood_ratio
+    if "p_value" not in lr:
+        return " (forced)" if result.settings.get("model") != "auto" else ""
+    verdict = "supported" if lr["viscous_supported"] else "not supported"
+    forced = "; forced" if result.settings.get("model") != "auto" else ""
+    return f" (viscous term {verdict}: likelihood-ratio p = {lr['p_value']:.3g}{forced})"

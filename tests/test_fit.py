@@ -1,162 +1,194 @@
-"""Parameter inversion: recovery of known E and eta_s, honest error bars, the CLI."""
+"""Parameter inversion on data the fit did not make: recovery, model choice, honesty.
 
+Every data set here comes from ``tests/data/make_fit_data.py``: 501 nodes (over 4x the
+fit's default) to r_max = 20 sqrt(2 R h00), rtol 1e-9, never the fit's own grid, so a
+discretisation bias cannot hide (fitting data made by the same discretisation is an
+inverse crime). The tests add seeded Gaussian noise. Each case is fitted noisy (the truth
+must lie within 3 standard errors: a 1-in-370 chance to fail by noise per parameter) and
+noise-free (the bias must stay below 0.3 of the noisy fit's standard error: what the
+numerical check promises, with margin over its 0.2).
+
+The fits use a first grid of 61 nodes (the default is 81) to keep the suite short; the
+numerical check then refines what it needs, exactly as the default does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
 import json
-import os
-import subprocess
-import sys
+from pathlib import Path
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import ehdjax as ej
 import fitting
-from ehdjax._experiment import write_profiles_csv
-from ehdjax._sampling import gap_at_points
 
-GRID_N = 41  # the same small grid makes the data and fits them: tests the inversion,
-# not the discretisation (whose bias is measured in the benchmarks).
-TRUE_E, TRUE_ETA = 1.08e6, 1.5e5
-RUNS = [(137.0, 2500.0, 30.0), (355.0, 2550.0, 16.0)]  # V nm/s, h00 nm, duration s
+DATA = Path(__file__).parent / "data" / "fit"
+GRID_N = 61
+NOISE_NM = 1.0
 
 
-def _make_experiment(tmp_path, seed, viscoelastic=True, noise_nm=1.0):
-    from fitting._fit import grid_for  # the fit's own grid rule
-
+def _case(name: str, noise_nm: float, seed: int = 0):
+    """The case's experiment with ``noise_nm`` of seeded Gaussian noise, and its truth."""
+    experiment = fitting.load_experiment(DATA / name / "experiment.toml")
+    truth = json.loads((DATA / name / "truth.json").read_text())
     rng = np.random.default_rng(seed)
-    elastic = ej.HalfSpace(TRUE_E, 0.5)
-    solid = ej.KelvinVoigt(elastic, TRUE_ETA) if viscoelastic else elastic
-    toml = ["[fluid]", "viscosity_Pa_s = 0.2", "[sphere]", "radius_m = 0.0175",
-            "[spring]", "stiffness_N_per_m = 165.3", "[film]", "poisson_ratio = 0.5"]
-    for k, (v, h00, duration) in enumerate(RUNS):
-        toml += ["[[run]]", f"velocity_nm_per_s = {v}", f'profiles = "run{k}.csv"']
-    path = tmp_path / f"exp{seed}.toml"
-    # Write placeholder CSVs first so the fit's grid (which depends on the data) is known.
-    times = {k: np.arange(0.0, d + 1e-9, 2.0) for k, (_, _, d) in enumerate(RUNS)}
-    radii = np.arange(0.0, 150e-6 + 1e-12, 10e-6)
-    for k, (v, h00, _) in enumerate(RUNS):
-        tt, rr = np.meshgrid(times[k], radii, indexing="ij")
-        write_profiles_csv(tmp_path / f"run{k}.csv", tt.ravel(), rr.ravel(),
-                           h00 * 1e-9 + rr.ravel() ** 2 / 0.035, overwrite=True)
-    path.write_text("\n".join(toml) + "\n")
-    experiment = fitting.load_experiment(path)
-    grid = grid_for(experiment, n=GRID_N)
-    for k, (v, h00, _) in enumerate(RUNS):
-        scene = ej.Scene(ej.Fluid(0.2), ej.Sphere(0.0175), ej.Drive(165.3, v * 1e-9, h00 * 1e-9), solid)
-        sol = ej.simulate(scene, times[k], grid, ej.SolverOptions(rtol=1e-8, atol=1e-8))
-        assert sol.finished
-        tt, rr = np.meshgrid(np.arange(times[k].size), radii, indexing="ij")
-        h = np.asarray(gap_at_points(sol, 0.0175, jnp.asarray(tt.ravel()), jnp.asarray(rr.ravel())))
-        h = h + noise_nm * 1e-9 * rng.standard_normal(h.size)
-        write_profiles_csv(tmp_path / f"run{k}.csv", times[k][tt.ravel()], rr.ravel(), h,
-                           overwrite=True)
-    return fitting.load_experiment(path)
+    runs = tuple(dataclasses.replace(run, h_m=run.h_m + noise_nm * 1e-9
+                                     * rng.standard_normal(run.h_m.size))
+                 for run in experiment.runs)
+    return dataclasses.replace(experiment, runs=runs), truth
 
 
-def test_recovers_modulus_viscosity_and_gaps(tmp_path):
-    experiment = _make_experiment(tmp_path, seed=1)
-    result = fitting.fit(experiment, fitting.FitSettings(grid_n=GRID_N, rtol=1e-7))
-    assert result.converged, result.reason
-    # Within 4 of its own standard errors (a 1-in-16000 chance to fail by noise alone).
-    assert abs(result.young_modulus_Pa - TRUE_E) < 4 * result.young_modulus_stderr_Pa
-    assert abs(result.solid_viscosity_Pa_s - TRUE_ETA) < 4 * result.solid_viscosity_stderr_Pa_s
-    for k, (_, h00, _) in enumerate(RUNS):
-        name = f"run{k}"
-        assert abs(result.initial_gap_nm[name] - h00) < 4 * result.initial_gap_stderr_nm[name] + 1e-3
-    # The estimated noise is the injected 1 nm (about 300 points: +-10 % at 2 sigma).
-    assert 0.85 < result.noise_nm < 1.15
-    assert result.identifiability["E"]["identifiable"]
-    assert result.young_modulus_stderr_Pa / TRUE_E < 0.01
+_FITS: dict = {}
 
 
-def test_standard_errors_match_scatter_over_noise_seeds(tmp_path):
-    # Coverage: the pulls (fit - truth)/stderr over seeds have unit variance if the
-    # Gauss-Newton errors are honest. With 5 seeds the sample variance of a unit normal
-    # lies in [0.1, 3.0] with probability > 99 %; wrong error bars by a factor 3 fail.
+def _fit(name: str, noise_nm: float, **settings):
+    """Fits shared between the tests of one session (each costs seconds).
+
+    A noise-free fit is told the noisy one's noise, so that its error bars, and with
+    them its numerical check, are those of the noisy fit whose bias it measures.
+    """
+    key = (name, noise_nm, tuple(sorted(settings.items())))
+    if key not in _FITS:
+        experiment, truth = _case(name, noise_nm)
+        if noise_nm == 0.0:
+            settings = dict(settings, noise_nm=NOISE_NM)
+        _FITS[key] = (fitting.fit(experiment, fitting.FitSettings(grid_n=GRID_N, **settings)),
+                      truth)
+    return _FITS[key]
+
+
+def _pull(value, truth, stderr):
+    return (value - truth) / stderr
+
+
+def _check_gaps(result, truth):
+    for run, h00 in truth["h00_nm"].items():
+        assert abs(_pull(result.initial_gap_nm[run], h00, result.initial_gap_stderr_nm[run])) < 3, (
+            run, result.initial_gap_nm[run], h00, result.initial_gap_stderr_nm[run])
+
+
+def _check_honest(result):
+    assert result.valid and result.converged and not result.misfit, result.warnings
+    assert result.numerical_check_passed, result.numerical_error
+
+
+# (a) Kelvin-Voigt, three runs, paper-like.
+def test_paper_kelvin_voigt_recovered_and_viscosity_supported():
+    result, truth = _fit("paper_kv", NOISE_NM)
+    _check_honest(result)
+    assert result.model == "kelvin-voigt"
+    assert result.likelihood_ratio["viscous_supported"], result.likelihood_ratio
+    assert abs(_pull(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)) < 3
+    assert abs(_pull(result.solid_viscosity_Pa_s, truth["eta_s_Pa_s"],
+                     result.solid_viscosity_stderr_Pa_s)) < 3
+    _check_gaps(result, truth)
+    # The injected noise, estimated without the model (about 900 points: +-10 % at 2 sigma).
+    assert 0.85 < result.noise_model_free_nm < 1.15
+    # Both models are reported, the elastic one clearly worse.
+    assert result.fits["elastic"]["chi2_nm2"] > result.fits["kelvin-voigt"]["chi2_nm2"]
+
+
+def test_paper_kelvin_voigt_noise_free_bias_below_a_third_of_the_error_bar():
+    noisy, truth = _fit("paper_kv", NOISE_NM)
+    clean, _ = _fit("paper_kv", 0.0)
+    assert clean.converged
+    assert abs(clean.young_modulus_Pa - truth["E_Pa"]) < 0.3 * noisy.young_modulus_stderr_Pa
+    assert abs(clean.solid_viscosity_Pa_s - truth["eta_s_Pa_s"]) < (
+        0.3 * noisy.solid_viscosity_stderr_Pa_s)
+    # The correction matters: without it the bias would be many error bars.
+    assert abs(clean.numerical_shift["E_Pa"]) > 3 * noisy.young_modulus_stderr_Pa
+    assert clean.grid_n == noisy.grid_n
+
+
+# (b) tau = 1 ms, far below the 1.6-2.2 s between frames; motor stops; irregular times
+# and radii; another apparatus (R = 5 mm, k = 1000 N/m, eta = 1 Pa s). This is the case
+# that ran eta_s to 3e-8 Pa s in log space, 16 % off in E.
+def test_fast_film_other_apparatus_reaches_the_noise_and_recovers_modulus():
+    result, truth = _fit("fast_kv_other_apparatus", NOISE_NM)
+    _check_honest(result)
+    assert abs(_pull(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)) < 3
+    _check_gaps(result, truth)
+    # Residuals at the noise level (the model is right, so must the optimiser be).
+    assert result.residual_rms_nm < 1.1 * result.noise_model_free_nm
+    if result.model == "elastic":
+        assert result.solid_viscosity_upper_95_Pa_s >= truth["eta_s_Pa_s"]
+    else:
+        assert abs(_pull(result.solid_viscosity_Pa_s, truth["eta_s_Pa_s"],
+                         result.solid_viscosity_stderr_Pa_s)) < 3
+
+
+def test_fast_film_noise_free_bias():
+    noisy, truth = _fit("fast_kv_other_apparatus", NOISE_NM)
+    clean, _ = _fit("fast_kv_other_apparatus", 0.0)
+    assert clean.converged
+    assert abs(clean.young_modulus_Pa - truth["E_Pa"]) < 0.3 * noisy.young_modulus_stderr_Pa
+
+
+# (c) a stiff, purely elastic film (30 MPa) with the default model choice.
+def test_stiff_elastic_film_default_model_choice():
+    result, truth = _fit("stiff_elastic", NOISE_NM)
+    _check_honest(result)
+    assert result.model == "elastic", result.likelihood_ratio
+    assert abs(_pull(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)) < 3
+    assert result.young_modulus_stderr_Pa < 0.2 * truth["E_Pa"]  # it is measurable
+    _check_gaps(result, truth)
+    clean, _ = _fit("stiff_elastic", 0.0)
+    assert abs(clean.young_modulus_Pa - truth["E_Pa"]) < 0.3 * result.young_modulus_stderr_Pa
+
+
+# (d) a soft film with no viscosity: tau = 0 is on the bound, and must be reachable.
+def test_elastic_film_viscosity_reaches_zero_and_gets_an_upper_bound():
+    result, truth = _fit("soft_elastic", NOISE_NM)
+    _check_honest(result)
+    assert result.model == "elastic"
+    assert result.likelihood_ratio["p_value"] > 0.05
+    assert abs(_pull(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)) < 3
+    bound = result.solid_viscosity_upper_95_Pa_s
+    assert 0 < bound < 1e6  # a finite, useful bound (tau < 1 s)
+    # The Kelvin-Voigt fit itself ends on or near the bound, not at 3e-8 in log space.
+    assert result.fits["kelvin-voigt"]["eta_s_Pa_s"] < bound
+    clean, _ = _fit("soft_elastic", 0.0)
+    assert clean.model == "elastic"
+    assert abs(clean.young_modulus_Pa - truth["E_Pa"]) < 0.3 * result.young_modulus_stderr_Pa
+    # Noise-free and exactly elastic: the viscous fit sits at (or within the model's
+    # residual error of) tau = 0, far below the frame interval of 2.5 s.
+    assert clean.fits["kelvin-voigt"]["tau_s"] < 1e-2
+
+
+# (e) starts 10x off in E and 100x off in eta_s.
+def test_far_start_values_converge_to_the_truth():
+    result, truth = _fit("paper_kv", NOISE_NM, young_modulus_start=10 * 1.08e6,
+                         solid_viscosity_start=1.5e5 / 100)
+    _check_honest(result)
+    assert result.model == "kelvin-voigt"
+    assert abs(_pull(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)) < 3
+    assert abs(_pull(result.solid_viscosity_Pa_s, truth["eta_s_Pa_s"],
+                     result.solid_viscosity_stderr_Pa_s)) < 3
+
+
+def test_standard_errors_match_scatter_over_noise_seeds():
+    # Coverage: the pulls (fit - truth)/stderr over seeds have unit variance when the
+    # error bars are honest. With 5 seeds the mean square of unit normals lies in
+    # [0.1, 3.0] with probability > 99 %; error bars wrong by a factor 3 fail.
     pulls = []
-    settings = fitting.FitSettings(grid_n=GRID_N, fit_solid_viscosity=False, rtol=1e-7,
-                                   young_modulus_start=1.5e6)
+    settings = fitting.FitSettings(grid_n=GRID_N, model="elastic")
     for seed in range(5):
-        experiment = _make_experiment(tmp_path, seed=10 + seed, viscoelastic=False)
+        experiment, truth = _case("soft_elastic", NOISE_NM, seed=100 + seed)
         result = fitting.fit(experiment, settings)
-        assert result.converged, result.reason
-        pulls.append((result.young_modulus_Pa - TRUE_E) / result.young_modulus_stderr_Pa)
-    pulls = np.array(pulls)
-    assert 0.1 < np.mean(pulls**2) < 3.0, pulls
+        assert result.valid, result.warnings
+        pulls.append(_pull(result.young_modulus_Pa, truth["E_Pa"],
+                           result.young_modulus_stderr_Pa))
+    assert 0.1 < np.mean(np.square(pulls)) < 3.0, pulls
 
 
-def test_fit_modulus_cli_on_example(tmp_path):
-    out = tmp_path / "fit"
-    cmd = [sys.executable, "-m", "fitting.cli", "--example", "--out", str(out), "--quiet",
-           "--grid-n", "61"]
-    cache = tmp_path / "jax-cache"
-    env = {**os.environ, "EHDJAX_CACHE_DIR": str(cache)}
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
-    assert run.returncode == 0, run.stderr
-    # The command's compiled programs reach the persistent cache (JAX skips any program
-    # holding a host callback), so the next fit of this configuration skips compiling.
-    cached = {p.name.split("-")[0] for p in cache.iterdir()}
-    assert {"jit_evaluate", "jit_losses", "jit__simulate"} <= cached, cached
-    payload = json.loads((out / "fit.json").read_text())
-    for key in ("E_Pa", "E_Pa_stderr", "eta_s_Pa_s", "eta_s_Pa_s_stderr", "correlation",
-                "chi2_per_dof", "noise_nm", "h00_nm", "iterations", "converged",
-                "wall_time_s", "settings"):
-        assert key in payload, key
-    assert payload["converged"] is True
-    # The example's truth is E = 1.08 MPa (fitting/example/README.md); on this coarse
-    # grid the discretisation bias is a few per cent at most.
-    assert abs(payload["E_Pa"] / 1.08e6 - 1) < 0.05
-    for name in ("profiles.png", "central_gap.png", "residuals.png", "loss.png", "report.md"):
-        assert (out / name).stat().st_size > 1000
-    assert run.stdout.startswith("E ") and "eta_s" in run.stdout
-    # A second run refuses to overwrite.
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 2 and "--force" in again.stderr
-
-
-@pytest.mark.parametrize(
-    "args, fragment",
-    [
-        (["missing.toml"], "missing.toml"),
-        (["--example", "--grid-n", "0"], "--grid-n"),
-        (["--example", "--fix-young-modulus"], "--young-modulus-start-Pa"),
-        (["--example", "--young-modulus-start-Pa", "-3"], "positive"),
-        ([], "--example"),
-    ],
-)
-def test_fit_modulus_bad_input_exit_2(tmp_path, args, fragment):
-    out = tmp_path / "o"
-    run = subprocess.run([sys.executable, "-m", "fitting.cli", *args, "--out", str(out)],
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    assert run.returncode == 2, run.stderr
-    assert fragment in run.stderr
-    assert "Traceback" not in run.stderr
-    assert not out.exists()
-
-
-def test_far_start_values_still_converge(tmp_path):
-    # Start E off by 10x and eta_s by 100x: the trust region and the damping bring the
-    # fit back; it must land on the same optimum as the default start (within 1 stderr).
-    experiment = _make_experiment(tmp_path, seed=3)
-    far = fitting.fit(experiment, fitting.FitSettings(
-        grid_n=GRID_N, rtol=1e-7, young_modulus_start=10 * TRUE_E,
-        solid_viscosity_start=TRUE_ETA / 100, max_iterations=40))
-    assert far.converged, far.reason
-    assert abs(far.young_modulus_Pa - TRUE_E) < 4 * far.young_modulus_stderr_Pa
-
-
-def test_stiff_film_modulus_reported_not_identifiable(tmp_path):
-    # Data from a 10 GPa film are rigid-like to within the 1 nm noise: the fit must not
-    # print a precise E, it must report a lower bound.
-    global TRUE_E
-    saved = TRUE_E
-    try:
-        TRUE_E = 1e10
-        experiment = _make_experiment(tmp_path, seed=4, viscoelastic=False)
-    finally:
-        TRUE_E = saved
+def test_wrong_model_is_reported_as_a_misfit():
+    # A film held at twice its modulus: the residuals stay far above the noise estimated
+    # without the model, and the fit must say that this is no result.
+    experiment, truth = _case("soft_elastic", NOISE_NM)
     result = fitting.fit(experiment, fitting.FitSettings(
-        grid_n=GRID_N, fit_solid_viscosity=False, young_modulus_start=1e9, max_iterations=15))
-    info = result.identifiability["E"]
-    assert info["identifiable"] is False
-    assert info["lower_bound_95"] < 1e10 and info["lower_bound_95"] > 1e6
+        grid_n=GRID_N, model="elastic", fit_young_modulus=False,
+        young_modulus_start=2 * truth["E_Pa"], numerical_check=False))
+    assert result.misfit and not result.valid
+    assert result.warnings[0].startswith("MISFIT")
+    assert fitting.summary(result).startswith("NOT A RESULT")

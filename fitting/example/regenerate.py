@@ -4,7 +4,9 @@ Truth (documented in README.md beside this file): the paper's thick-film scene, 
 Kelvin-Voigt half-space with E = 1.08 MPa, nu = 0.5, eta_s = 1.5e5 Pa s; eta = 0.2 Pa s,
 R = 1.75 cm, k = 165.3 N/m; three runs at 69, 137 and 355 nm/s (the last stops after
 8.3 um of motor travel); Gaussian noise of 1 nm (seed 2026) on every gap. Made with the
-forward solver on a grid finer than the fit's (N = 321), at tight tolerance.
+forward solver at converged resolution, independent of the fit's discretisation: 501 and
+1001 nodes to r_max = 40 sqrt(2 R h00), rtol = atol = 1e-9, the gaps extrapolated from the
+two (second order), so fitting it is no inverse crime.
 """
 
 from __future__ import annotations
@@ -45,11 +47,15 @@ def main(folder: Path = Path(__file__).parent) -> None:
         radii = np.arange(0.0, R_MAX_UM + 1e-9, R_STEP_UM) * 1e-6
         scene = ej.Scene(ej.Fluid(0.2), ej.Sphere(0.0175),
                          ej.Drive(165.3, v * 1e-9, h00 * 1e-9, stop), solid)
-        grid = ej.make_grid(n=321, r_core=max(1.5, 1.2 * R_MAX_UM * 1e-6 / np.sqrt(2 * 0.0175 * h00 * 1e-9)))
-        sol = ej.simulate(scene, times, grid, ej.SolverOptions(rtol=1e-8, atol=1e-8))
-        assert sol.finished, sol.message
+        core = max(1.5, 1.2 * R_MAX_UM * 1e-6 / np.sqrt(2 * 0.0175 * h00 * 1e-9))
         tt, rr = np.meshgrid(np.arange(times.size), radii, indexing="ij")
-        h = np.asarray(gap_at_points(sol, 0.0175, tt.ravel(), rr.ravel()))
+        gaps = []
+        for n in (501, 1001):
+            grid = ej.make_grid(n=n, r_max=40.0, r_core=core)
+            sol = ej.simulate(scene, times, grid, ej.SolverOptions(rtol=1e-9, atol=1e-9))
+            assert sol.finished, sol.message
+            gaps.append(np.asarray(gap_at_points(sol, 0.0175, tt.ravel(), rr.ravel())))
+        h = gaps[1] + (gaps[1] - gaps[0]) / 3.0
         h_noisy = h * 1e9 + NOISE_NM * rng.standard_normal(h.size)
         name = f"v{int(v)}"
         with open(folder / f"{name}.csv", "w") as fh:

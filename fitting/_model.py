@@ -1,0 +1,260 @@
+"""The residual model: every profiled run solved at a parameter vector, as one program.
+
+Residuals are ``h_model - h_measured`` in nm at every measured point of every run, one
+padded (R, P) array. Runs are padded to common shapes and solved one after the other by
+``lax.map`` inside one compiled function, so a fit compiles one program per (model,
+grid, tolerance), whatever its runs, and the persistent cache keeps it across processes.
+
+Three compiled forms share one per-run residual function:
+- ``jacobian_evaluator``: theta -> (loss, r, J), the Jacobian by forward mode (few
+  parameters, many residuals); each run is differentiated only along the material
+  parameters and its own h00 offset, so R runs cost 3 tangents each, not 2 + R.
+- ``residual_evaluator``: theta -> (loss, r), no derivatives (the refined-grid check).
+- ``loss_batch``: (K, n_theta) thetas -> (K,) losses in one call (start scans).
+A failed solve anywhere makes the loss +inf (and zeroes r and J), never NaN.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import ehdjax as ej
+from ehdjax._integrate import _checks_without_callbacks
+from ehdjax._runs import grid_for, sampling_for
+from ehdjax._sampling import gap_at_points
+
+from ._parameters import Layout
+
+# A run without a motor stop gets one far beyond any experiment (s).
+_NO_STOP_S = 1e12
+
+
+def wider(grid):
+    """The grid continued outward to twice its r_max: the same nodes, then more cells of
+    the same geometric growth, so only the domain changes, not the spacing."""
+    r = grid.r
+    q = (r[-1] - r[-2]) / (r[-2] - r[-3])
+    step, edge, extra = r[-1] - r[-2], r[-1], 0
+    while edge < 2.0 * grid.r_max:
+        step *= q
+        edge += step
+        extra += 1
+    return dataclasses.replace(grid, n=grid.n + extra, r_max=float(edge))
+
+
+def fit_grid(experiment, runs, n: int):
+    """The fit's grid of ``n`` nodes over the data (``grid_for``), continued outward to
+    four times its r_max (about 16 more nodes): the outer boundary moved the fitted h00
+    by a few tenths of their standard errors on 19k points at r_max = 10 sqrt(2 R h00),
+    and moving it costs little once the cells grow geometrically."""
+    return wider(wider(grid_for(experiment, runs, n=n)))
+
+
+class Structure(NamedTuple):
+    """What changes the program (static): only whether the film is a bonded layer."""
+
+    layered: bool
+
+    def solid(self, apparatus: "Apparatus", young_modulus, tau, viscoelastic: bool):
+        """The film: elastic, or Kelvin-Voigt with retardation time ``tau`` (s)."""
+        if self.layered:
+            elastic = ej.BondedLayer(young_modulus, apparatus.poisson, apparatus.thickness)
+        else:
+            elastic = ej.HalfSpace(young_modulus, apparatus.poisson)
+        return ej.KelvinVoigt(elastic, tau * young_modulus) if viscoelastic else elastic
+
+
+class Apparatus(NamedTuple):
+    """The experiment's known values, traced (so another apparatus reuses the program)."""
+
+    viscosity: jax.Array  # Pa s
+    radius: jax.Array  # m
+    stiffness: jax.Array  # N/m
+    poisson: jax.Array
+    thickness: jax.Array  # m; unused for a half-space
+
+    @staticmethod
+    def of(experiment) -> "Apparatus":
+        thickness = experiment.thickness_m or 0.0
+        return Apparatus(*(jnp.asarray(float(x)) for x in (
+            experiment.viscosity_Pa_s, experiment.radius_m, experiment.stiffness_N_per_m,
+            experiment.poisson_ratio, thickness)))
+
+
+class Batch(NamedTuple):
+    """Runs padded to common shapes; every field has a leading run axis."""
+
+    velocity: jax.Array  # (R,) m/s
+    h00: jax.Array  # (R,) m, the starting estimate
+    t_stop: jax.Array  # (R,) s
+    times: jax.Array  # (R, T) s
+    time_index: jax.Array  # (R, P)
+    r: jax.Array  # (R, P) m
+    h: jax.Array  # (R, P) m
+    mask: jax.Array  # (R, P) 1 for real points, 0 for padding
+
+
+def _bucket(n: int) -> int:
+    """The next power of two: shapes, and so compiled programs, repeat across data sets."""
+    return 1 << max(0, int(n - 1).bit_length())
+
+
+def make_batch(runs) -> Batch:
+    """Pad the runs' save times and points to common lengths (padding is masked)."""
+    samplings = [sampling_for(run, 1.0) for run in runs]
+    n_t = _bucket(max(s.times.size for s in samplings))
+    n_p = _bucket(max(s.r_m.size for s in samplings))
+
+    def pad_times(t):
+        extra = t[-1] + 1e-3 * np.arange(1, n_t - t.size + 1)
+        return np.concatenate([t, extra])
+
+    def pad(x, fill=0.0):
+        return np.concatenate([x, np.full(n_p - x.size, fill, dtype=x.dtype)])
+
+    return Batch(
+        velocity=jnp.asarray([run.velocity_m_per_s for run in runs]),
+        h00=jnp.asarray([run.initial_gap_m for run in runs]),
+        t_stop=jnp.asarray([_NO_STOP_S if run.motor_stop_s is None else run.motor_stop_s
+                            for run in runs]),
+        times=jnp.asarray(np.stack([pad_times(s.times) for s in samplings])),
+        time_index=jnp.asarray(np.stack([pad(s.time_index, 0) for s in samplings])),
+        r=jnp.asarray(np.stack([pad(s.r_m) for s in samplings])),
+        h=jnp.asarray(np.stack([pad(s.h_m) for s in samplings])),
+        mask=jnp.asarray(np.stack([pad(np.ones(s.r_m.size)) for s in samplings])),
+    )
+
+
+def _run_residuals(structure: Structure, viscoelastic: bool, grid, options):
+    """``f(apparatus, log_e, tau, offset_nm, run) -> (res_nm (P,), ok)`` for one run."""
+
+    def f(app, log_e, tau, offset, run):
+        v, h00, t_stop, times, idx, r, h, mask = run
+        scene = ej.Scene(
+            fluid=ej.Fluid(app.viscosity),
+            sphere=ej.Sphere(app.radius),
+            drive=ej.Drive(app.stiffness, v, h00 + 1e-9 * offset, t_stop),
+            solid=structure.solid(app, jnp.exp(log_e), tau, viscoelastic),
+        )
+        sol = ej.simulate(scene, times, grid, options)
+        model = gap_at_points(sol, app.radius, idx, r)
+        ok = sol.status == 0
+        return jnp.where(ok, (model - h) * 1e9 * mask, jnp.nan), ok
+
+    return f
+
+
+def _finish(res, ok, jac=None):
+    """Loss and flat residuals; a failed or non-finite evaluation is loss = inf."""
+    r_flat = res.reshape(-1)
+    good = jnp.all(ok) & jnp.all(jnp.isfinite(r_flat))
+    if jac is not None:
+        good = good & jnp.all(jnp.isfinite(jac))
+    loss = jnp.where(good, jnp.sum(jnp.where(good, r_flat, 0.0) ** 2), jnp.inf)
+    out = (loss, jnp.where(good, r_flat, 0.0))
+    return out if jac is None else out + (jnp.where(good, jac, 0.0),)
+
+
+@functools.lru_cache(maxsize=32)
+def _residual_program(structure: Structure, layout: Layout, grid, options):
+    f = _run_residuals(structure, layout.viscoelastic, grid, options)
+
+    def residuals(theta, batch: Batch, app, fixed):
+        log_e, tau, offsets = layout.unpack(theta, fixed, batch.velocity.shape[0])
+        return jax.lax.map(lambda a: f(app, log_e, tau, a[-1], a[:-1]),
+                           tuple(batch) + (offsets,))
+
+    @jax.jit
+    def evaluate(theta, batch, app, fixed):
+        return _finish(*residuals(theta, batch, app, fixed))
+
+    @jax.jit
+    def losses(thetas, batch, app, fixed):
+        return jax.lax.map(lambda th: _finish(*residuals(th, batch, app, fixed))[0], thetas)
+
+    return evaluate, losses
+
+
+@functools.lru_cache(maxsize=32)
+def _jacobian_program(structure: Structure, layout: Layout, grid, options):
+    f = _run_residuals(structure, layout.viscoelastic, grid, options)
+    n_material = layout.n_material
+    onehot = np.zeros((layout.n_runs, len(layout.free_gap_runs)))
+    for col, run_index in enumerate(layout.free_gap_runs):
+        onehot[run_index, col] = 1.0
+
+    @jax.jit
+    def evaluate(theta, batch, app, fixed):
+        n_runs = batch.velocity.shape[0]
+        _, _, offsets = layout.unpack(theta, fixed, n_runs)
+
+        def one(args):
+            run, offset = args[:-1], args[-1]
+
+            def g(free, off):
+                full = jnp.concatenate([free, theta[n_material:]])
+                log_e, tau, _ = layout.unpack(full, fixed, n_runs)
+                res, ok = f(app, log_e, tau, off, run)
+                return res, (res, ok)
+
+            (j_mat, j_off), (res, ok) = jax.jacfwd(g, argnums=(0, 1), has_aux=True)(
+                theta[:n_material], offset)
+            return res, ok, j_mat, j_off
+
+        res, ok, j_mat, j_off = jax.lax.map(one, tuple(batch) + (offsets,))
+        # Material columns, then one h00 column per free run (zero for the others).
+        j_gap = j_off[:, :, None] * jnp.asarray(onehot)[:, None, :]
+        jac = jnp.concatenate([j_mat, j_gap], axis=2).reshape(-1, theta.shape[0])
+        return _finish(res, ok, jac)
+
+    return evaluate
+
+
+class Model:
+    """The residual model of one experiment's runs on one grid and tolerance.
+
+    ``fixed`` holds the values of parameters that are not free (log E, tau or eta_s: see
+    ``Layout.unpack``). Calls run outside any trace and return numpy values.
+    """
+
+    def __init__(self, experiment, layout: Layout, batch: Batch, fixed, grid, options):
+        self.experiment, self.layout, self.batch, self.grid, self.options = (
+            experiment, layout, batch, grid, options)
+        self.structure = Structure(experiment.thickness_m is not None)
+        self.apparatus = Apparatus.of(experiment)
+        self.fixed = jnp.asarray(fixed, dtype=jnp.float64)
+        self.evaluation_times: list[float] = []
+
+    def jacobian(self, theta):
+        """(loss nm^2, residuals (R*P,) nm, Jacobian (R*P, n_theta))."""
+        program = _jacobian_program(self.structure, self.layout, self.grid, self.options)
+        return self._call(program, theta)
+
+    def residuals(self, theta):
+        """(loss nm^2, residuals (R*P,) nm)."""
+        program = _residual_program(self.structure, self.layout, self.grid, self.options)[0]
+        return self._call(program, theta)
+
+    def losses(self, thetas):
+        """Losses (K,) of K parameter vectors (K, n_theta), in one compiled call."""
+        program = _residual_program(self.structure, self.layout, self.grid, self.options)[1]
+        with _checks_without_callbacks():
+            return np.asarray(program(jnp.asarray(thetas, dtype=jnp.float64), self.batch,
+                                      self.apparatus, self.fixed))
+
+    def _call(self, program, theta):
+        start = time.perf_counter()
+        # The whole program traces without host callbacks, so the persistent cache
+        # can keep it (derivative rules are traced after simulate returns).
+        with _checks_without_callbacks():
+            out = jax.block_until_ready(program(jnp.asarray(theta, dtype=jnp.float64),
+                                                self.batch, self.apparatus, self.fixed))
+        self.evaluation_times.append(time.perf_counter() - start)
+        return tuple(float(o) if o.ndim == 0 else np.asarray(o) for o in out)

@@ -1,0 +1,126 @@
+"""The fit's parameters: which are free, their bounds, their scales, and the physics.
+
+The parameter vector ``theta`` holds, in this order, what is free of:
+
+- ``log_E``: log of Young's modulus in Pa. Unbounded: E > 0 has no reachable edge
+  (a film too stiff to pin is reported with a lower bound, not fitted to infinity).
+- ``tau_s``: the Kelvin-Voigt retardation time ``tau = eta_s / E`` in s, bounded below by
+  0 *exactly*: 0 is the elastic film, a physical value the fit must be able to reach
+  (a log parameter cannot, and its vanishing Jacobian column wrecks every step).
+  tau rather than eta_s because it is the time the film's dynamics depend on, nearly
+  uncorrelated with E.
+- ``h00_offset_nm[run]``: each free run's starting gap, in nm from the loader's estimate.
+
+Each parameter has a trust radius in its own scale (a factor e in E, a step of the larger
+of tau and the data's time scale in tau, 50 nm in h00), applied per component, so one
+stiff direction never freezes the others.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+# h00 may come down to this gap (nm) and no closer: the model stops at 1 nm anyway.
+_MIN_GAP_NM = 5.0
+# log E stays inside 1 mPa .. 1e15 Pa: far outside any film, but finite.
+_LOG_E_RANGE = (math.log(1e-3), math.log(1e15))
+
+
+class Layout(NamedTuple):
+    """Which entries of theta are which parameter (static, hashable).
+
+    ``viscoelastic``: the model is Kelvin-Voigt (else the elastic film, no tau at all).
+    ``tau_mode``: "free" (tau in theta), "fixed_tau" (tau = fixed[1]) or "fixed_eta"
+    (eta_s = fixed[1] held, so tau = eta_s / E follows E).
+    """
+
+    fit_e: bool
+    viscoelastic: bool
+    tau_mode: str
+    free_gap_runs: tuple
+    n_runs: int
+
+    @property
+    def fit_tau(self) -> bool:
+        return self.viscoelastic and self.tau_mode == "free"
+
+    @property
+    def n_material(self) -> int:
+        return int(self.fit_e) + int(self.fit_tau)
+
+    @property
+    def size(self) -> int:
+        return self.n_material + len(self.free_gap_runs)
+
+    def names(self, run_names) -> list[str]:
+        out = (["log_E"] if self.fit_e else []) + (["tau_s"] if self.fit_tau else [])
+        return out + [f"h00_offset_nm[{run_names[i]}]" for i in self.free_gap_runs]
+
+    def index(self, name: str) -> int | None:
+        """Position of ``log_E`` or ``tau_s`` in theta, None when not free."""
+        if name == "log_E":
+            return 0 if self.fit_e else None
+        if name == "tau_s":
+            return int(self.fit_e) if self.fit_tau else None
+        raise KeyError(name)
+
+    def unpack(self, theta, fixed, n_runs):
+        """``(log_E, tau_s, offsets_nm (R,))`` from theta; ``fixed = (log_E, x)`` holds
+        the values of what is not free (x: tau in s, or eta_s in Pa s for fixed_eta)."""
+        k = 0
+        log_e = fixed[0]
+        if self.fit_e:
+            log_e, k = theta[0], 1
+        if self.fit_tau:
+            tau, k = theta[k], k + 1
+        elif self.tau_mode == "fixed_eta":
+            tau = fixed[1] / jnp.exp(log_e)
+        else:
+            tau = fixed[1]
+        offsets = jnp.zeros(n_runs)
+        if self.free_gap_runs:
+            offsets = offsets.at[jnp.asarray(self.free_gap_runs)].set(theta[k:])
+        return log_e, tau, offsets
+
+
+def bounds(layout: Layout, runs) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of theta (tau >= 0 exactly; h00 above a few nm)."""
+    lower, upper = [], []
+    if layout.fit_e:
+        lower.append(_LOG_E_RANGE[0])
+        upper.append(_LOG_E_RANGE[1])
+    if layout.fit_tau:
+        lower.append(0.0)
+        upper.append(np.inf)
+    for i in layout.free_gap_runs:
+        lower.append(_MIN_GAP_NM - runs[i].initial_gap_m * 1e9)
+        upper.append(np.inf)
+    return np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+
+
+def time_scale(runs) -> float:
+    """The data's time resolution (s): the median spacing of distinct measured times."""
+    spacings = [np.diff(np.unique(run.t_s)) for run in runs if np.unique(run.t_s).size > 1]
+    if not spacings:
+        return 1.0
+    return float(np.median(np.concatenate(spacings)))
+
+
+def trust_radius(layout: Layout, t_scale: float):
+    """``radius(theta) -> (n_theta,)``: the largest step of each parameter per iteration."""
+
+    def radius(theta):
+        theta = np.asarray(theta)
+        out = []
+        if layout.fit_e:
+            out.append(1.0)  # a factor e in E
+        if layout.fit_tau:
+            out.append(max(float(theta[layout.index("tau_s")]), t_scale))
+        out += [50.0] * len(layout.free_gap_runs)  # nm
+        return np.asarray(out)
+
+    return radius

@@ -1,0 +1,146 @@
+"""Make the fit tests' data: independent of the fit's discretisation (no inverse crime).
+
+    python tests/data/make_fit_data.py        # writes tests/data/fit/<case>/
+
+Each case is solved on a grid of 501 nodes (over 4x the fit's default) to
+r_max = 20 sqrt(2 R h00) (the fit uses 10, or 4x its core), at rtol = atol = 1e-9, and
+sampled at the listed points; the CSVs hold the noise-free gaps to 1e-6 nm, and the tests
+add their own seeded noise. Sampling is irregular where the case says so. The truth of each
+case is in its ``truth.json``. Takes a few minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).parent / "fit"
+GRID_NS, R_MAX, RTOL = (501, 1001), 40.0, 1e-9
+
+PAPER = {"viscosity": 0.2, "radius": 0.0175, "stiffness": 165.3, "poisson": 0.5}
+# Another apparatus: a smaller sphere, a stiffer spring, a more viscous oil.
+OTHER = {"viscosity": 1.0, "radius": 0.005, "stiffness": 1000.0, "poisson": 0.5}
+
+
+def _regular(t_end, dt, r_end_um, dr_um):
+    return np.arange(0.0, t_end + 1e-9, dt), np.arange(0.0, r_end_um + 1e-9, dr_um)
+
+
+CASES = {
+    # (a) Kelvin-Voigt, three runs, paper-like (the last stops after 8.3 um of travel).
+    "paper_kv": dict(apparatus=PAPER, E=1.08e6, eta_s=1.5e5, runs=[
+        dict(V=69.0, h00=2600.0, stop=None, t_end=60.0, sampling=("regular", 4.0, 200.0, 10.0)),
+        dict(V=137.0, h00=2500.0, stop=None, t_end=60.0, sampling=("regular", 4.0, 200.0, 10.0)),
+        dict(V=355.0, h00=2550.0, stop=23.3803, t_end=40.0, sampling=("regular", 4.0, 200.0, 10.0)),
+    ]),
+    # (b) tau = 1 ms, far below the 1.5-3 s between frames; motor stops; irregular times
+    # and radii; another apparatus.
+    "fast_kv_other_apparatus": dict(apparatus=OTHER, E=5e5, eta_s=5e2, runs=[
+        dict(V=200.0, h00=2500.0, stop=10.0, t_end=25.0, sampling=("irregular", 2.2, 120.0, 6.0, 11)),
+        dict(V=500.0, h00=2500.0, stop=4.0, t_end=15.0, sampling=("irregular", 1.6, 120.0, 6.0, 12)),
+    ]),
+    # (c) a stiff, purely elastic film (tens of MPa).
+    "stiff_elastic": dict(apparatus=PAPER, E=3e7, eta_s=0.0, runs=[
+        dict(V=137.0, h00=2500.0, stop=None, t_end=60.0, sampling=("regular", 3.0, 200.0, 8.0)),
+    ]),
+    # (d) a soft film with negligible viscosity.
+    "soft_elastic": dict(apparatus=PAPER, E=1e6, eta_s=0.0, runs=[
+        dict(V=200.0, h00=2400.0, stop=None, t_end=50.0, sampling=("regular", 2.5, 200.0, 8.0)),
+    ]),
+}
+
+
+def _points(sampling):
+    kind = sampling[0]
+    if kind == "regular":
+        _, dt, r_end, dr = sampling
+        return dt, r_end, dr, None
+    _, dt, r_end, dr, seed = sampling
+    return dt, r_end, dr, seed
+
+
+def _times_and_radii(run):
+    dt, r_end, dr, seed = _points(run["sampling"])
+    if seed is None:
+        times = np.arange(0.0, run["t_end"] + 1e-9, dt)
+        return times, [np.arange(0.0, r_end + 1e-9, dr)] * times.size
+    rng = np.random.default_rng(seed)
+    # Frames at irregular intervals of 0.5..1.5 dt; radii jittered by +-40 % of dr.
+    steps = dt * rng.uniform(0.5, 1.5, size=int(2 * run["t_end"] / dt) + 2)
+    times = np.concatenate([[0.0], np.cumsum(steps)])
+    times = np.round(times[times <= run["t_end"]], 4)
+    base = np.arange(0.0, r_end + 1e-9, dr)
+    radii = []
+    for _ in times:
+        r = base + dr * rng.uniform(-0.4, 0.4, size=base.size)
+        r[0] = abs(r[0])
+        radii.append(np.round(np.sort(r), 4))
+    return times, radii
+
+
+def write_case(folder: Path, name: str, case: dict) -> None:
+    """Solve one case at converged resolution and write its experiment, CSVs and truth."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("PJRT_NPROC", "1")
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+
+    import ehdjax as ej
+    from ehdjax._sampling import gap_at_points
+
+    folder.mkdir(parents=True, exist_ok=True)
+    app = case["apparatus"]
+    elastic = ej.HalfSpace(case["E"], app["poisson"])
+    solid = ej.KelvinVoigt(elastic, case["eta_s"]) if case["eta_s"] > 0 else elastic
+    toml = [f"# Made by tests/data/make_fit_data.py (case {name}); truth in truth.json.",
+            "[fluid]", f"viscosity_Pa_s = {app['viscosity']}", "[sphere]",
+            f"radius_m = {app['radius']}", "[spring]",
+            f"stiffness_N_per_m = {app['stiffness']}", "[film]",
+            f"poisson_ratio = {app['poisson']}", ""]
+    truth = {"E_Pa": case["E"], "eta_s_Pa_s": case["eta_s"], "h00_nm": {}}
+    for k, run in enumerate(case["runs"]):
+        times, radii = _times_and_radii(run)
+        length = np.sqrt(2 * app["radius"] * run["h00"] * 1e-9)
+        r_end = max(float(np.max(r)) for r in radii) * 1e-6
+        ti = np.concatenate([np.full(r.size, i) for i, r in enumerate(radii)])
+        rr = np.concatenate(radii) * 1e-6
+        scene = ej.Scene(ej.Fluid(app["viscosity"]), ej.Sphere(app["radius"]),
+                         ej.Drive(app["stiffness"], run["V"] * 1e-9, run["h00"] * 1e-9,
+                                  run["stop"]), solid)
+        gaps = []
+        for n in GRID_NS:
+            grid = ej.make_grid(n=n, r_max=R_MAX, r_core=max(1.5, 1.2 * r_end / length))
+            sol = ej.simulate(scene, times, grid, ej.SolverOptions(rtol=RTOL, atol=RTOL))
+            assert sol.finished, sol.message
+            gaps.append(np.asarray(gap_at_points(sol, app["radius"], jnp.asarray(ti),
+                                                 jnp.asarray(rr))))
+        h = gaps[1] + (gaps[1] - gaps[0]) / 3.0
+        run_name = f"run{k}"
+        with open(folder / f"{run_name}.csv", "w") as fh:
+            fh.write("t_s,r_um,h_nm\n")
+            for t, r, hh in zip(times[ti], rr * 1e6, h * 1e9):
+                fh.write(f"{t:.6g},{r:.6g},{hh:.6f}\n")
+        toml += ["[[run]]", f"velocity_nm_per_s = {run['V']}", f'profiles = "{run_name}.csv"']
+        if run["stop"] is not None:
+            toml.append(f"motor_stop_s = {run['stop']}")
+        toml.append("")
+        truth["h00_nm"][run_name] = run["h00"]
+        print(f"{name}/{run_name}: {h.size} points, {int(sol.num_steps)} steps, final "
+              f"central gap {float(sol.h[-1, 0]) * 1e9:.1f} nm; the extrapolation moved the "
+              f"gaps by up to {np.max(np.abs(gaps[1] - gaps[0])) / 3 * 1e9:.4f} nm", flush=True)
+    (folder / "experiment.toml").write_text("\n".join(toml))
+    (folder / "truth.json").write_text(json.dumps(truth, indent=2) + "\n")
+
+
+def main() -> None:
+    for name, case in CASES.items():
+        write_case(HERE / name, name, case)
+
+
+if __name__ == "__main__":
+    main()
