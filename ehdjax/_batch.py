@@ -222,8 +222,10 @@ def _matrix(grid, cache) -> np.ndarray:
         h.update(b"\0")
     path = Path(cache) / "programs" / f"matrix-{h.hexdigest()[:32]}.npy"
     try:
-        return np.load(path, allow_pickle=False)
-    except (OSError, ValueError):
+        matrix = np.load(path, allow_pickle=False)
+        if matrix.shape == (grid.n, grid.n_free) and matrix.dtype == np.float64:
+            return matrix
+    except Exception:  # missing, truncated or foreign: build it again
         pass
     matrix = influence_matrix(grid)
     try:
