@@ -333,7 +333,9 @@ def _sweep_command(args) -> int:
         _plot_sweep(tmp / "sweep.png", run, result)
     for v, td, h_inf, message in zip(args.velocities, result.dimple_time, result.h_inf,
                                      result.messages):
-        print(f"V = {v:g} nm/s: {message}; dimple at {td:.4g} s, h_inf {h_inf * 1e9:.4g} nm")
+        dimple = f"dimple at {td:.4g} s" if td == td else "no dimple"  # NaN: none
+        long_gap = f"h_inf {h_inf * 1e9:.4g} nm" if h_inf == h_inf else "no h_inf"
+        print(f"V = {v:g} nm/s: {message}; {dimple}, {long_gap}")
     print(f"wrote {len(SWEEP_FILES)} files to {args.out}")
     return 0 if bool(np.all(result.finished)) else 1
 
@@ -382,7 +384,7 @@ def _plot_sweep(path: Path, run, result) -> None:
 
     against_v(ax2, result.h_inf * 1e9, "h_inf (nm)", "long-time gap (|dh0/dt| < 1% V)")
     against_v(ax3, result.dimple_time, "dimple time (s)", "dimple formation time")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.05, right=0.985, bottom=0.12, top=0.91, wspace=0.25)
     fig.savefig(path, dpi=110)
 
 
@@ -449,7 +451,9 @@ def _plot_run(path: Path, experiment, run, sampling, sol) -> None:
     ax3.plot(sampling.times[valid], np.asarray(sol.force)[valid] * 1e3, "C1--", label="force")
     ax3.set_ylabel("force (mN)", color="C1")
     ax2.set_title(sol.message)
-    fig.tight_layout()
+    # Fixed margins: tight_layout draws the figure once more to measure it (a third of
+    # the plot's cost).
+    fig.subplots_adjust(left=0.065, right=0.93, bottom=0.12, top=0.91, wspace=0.28)
     fig.savefig(path, dpi=110)
 
 
