@@ -251,7 +251,7 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     elastic_layout = Layout(settings.fit_young_modulus, False, "fixed_tau", free_runs,
                             len(runs))
     viscous = settings.model != "elastic"
-    if settings.solid_viscosity_fixed is None and settings.solid_viscosity_start is None:
+    if settings.solid_viscosity_fixed is None:  # a held eta_s has no elastic film to test
         say("elastic film:")
         with ctx.timed("elastic_fit"):
             fits["elastic"] = _fit_checked(ctx, "elastic", elastic_layout,
@@ -264,9 +264,12 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
         if "elastic" in fits:
             theta0 = _extend_with_tau(fits["elastic"], kv_layout)
             log_e0 = fits["elastic"].fixed[0]
+            k = kv_layout.index("tau_s")
+            if settings.solid_viscosity_start is not None and k is not None:
+                e_el = math.exp(theta0[0]) if kv_layout.fit_e else e_start
+                theta0[k] = settings.solid_viscosity_start / e_el
         else:
-            tau0 = (settings.solid_viscosity_start or 0.0) / e_start
-            theta0, log_e0 = _start_theta(kv_layout, e_start, tau0), math.log(e_start)
+            theta0, log_e0 = _start_theta(kv_layout, e_start, 0.0), math.log(e_start)
         say("Kelvin-Voigt film:")
         with ctx.timed("kelvin_voigt_fit"):
             fits["kelvin-voigt"] = _fit_viscous(ctx, kv_layout, (log_e0, x_fixed), theta0,
@@ -277,7 +280,7 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
         headline = "kelvin-voigt" if lr.get("viscous_supported") else "elastic"
     else:
         headline = "elastic" if settings.model == "elastic" else "kelvin-voigt"
-    if headline not in fits:  # a fixed or started eta_s skips the elastic fit
+    if headline not in fits:  # a held eta_s skips the elastic fit
         headline = "kelvin-voigt"
     say(f"model: {headline}" + (f" (likelihood-ratio p = {lr['p_value']:.3g})"
                                  if "p_value" in lr else ""))
@@ -606,15 +609,18 @@ def _corrected(mf: ModelFit):
 
 
 def _viscosity_upper_bound(ctx: _Context, fits: dict, headline: str, sigma2: float):
-    """eta_s's 95 % upper bound (Pa s) when the headline is the elastic film: the profile
-    likelihood of the Kelvin-Voigt fit in tau, from its optimum upward."""
-    if headline != "elastic" or "kelvin-voigt" not in fits:
+    """eta_s's 95 % upper bound (Pa s) when the headline is the elastic film, or a
+    Kelvin-Voigt film whose tau sits on 0: the profile likelihood of the Kelvin-Voigt fit
+    in tau, from its optimum upward."""
+    if "kelvin-voigt" not in fits:
         return None
     kv = fits["kelvin-voigt"]
     it = kv.layout.index("tau_s")
     if it is None:
         return None
     m = kv.minimum
+    if headline != "elastic" and m.theta[it] > 0:  # a supported tau has its error bar
+        return None
     evaluate = kv.model.jacobian if kv.correction is None else _corrected(kv)
     _, free = gauss_newton_step(m.jacobian, m.residuals, kv.lower, kv.upper, m.theta)
     free_all = np.ones_like(free)
@@ -679,22 +685,27 @@ def _scan_young_modulus(ctx: _Context) -> float:
 
 
 def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float | None,
-            initial_gaps_nm: dict | None = None, grid_n: int = 121):
+            initial_gaps_nm: dict | None = None, grid_n: int = 81, cache=None):
     """Model solutions of every profiled run at the given parameters (for plots).
 
-    Returns ``{run name: (sampling, Solution, model gaps (P,) in m)}``.
+    All runs in one compiled program (``ehdjax._batch.simulate_runs``; ``cache``, a
+    folder, keeps it between processes) on the fit's grid of ``grid_n`` nodes. Returns
+    ``{run name: (sampling, RunResult, model gaps (P,) in m)}``.
     """
-    from ehdjax._runs import scene_for, solid_for
-    from ehdjax._sampling import gap_at_points
+    from ehdjax._batch import FilmSpec, run_parameters, simulate_runs
 
-    out = {}
     runs = [run for run in experiment.runs if run.t_s.size]
     grid = fit_grid(experiment, runs, grid_n)
-    solid = solid_for(experiment, young_modulus, solid_viscosity or None)
+    film = FilmSpec(layer=experiment.thickness_m is not None,
+                    kelvin_voigt=solid_viscosity is not None)
+    samplings, rows = [], []
     for run in runs:
-        gap = None if not initial_gaps_nm else initial_gaps_nm[run.name] * 1e-9
-        s = sampling_for(run, 1.0)
-        sol = ej.simulate(scene_for(experiment, run, solid, gap), s.times, grid)
-        model = np.asarray(gap_at_points(sol, experiment.radius_m, s.time_index, s.r_m))
-        out[run.name] = (s, sol, model)
-    return out
+        gap = run.initial_gap_m if not initial_gaps_nm else initial_gaps_nm[run.name] * 1e-9
+        samplings.append(sampling_for(run, 1.0))
+        rows.append(run_parameters(
+            experiment.viscosity_Pa_s, experiment.radius_m, experiment.stiffness_N_per_m,
+            run.velocity_m_per_s, gap, run.motor_stop_s, float(samplings[-1].times[-1]),
+            young_modulus, experiment.poisson_ratio, experiment.thickness_m, solid_viscosity))
+    sols = simulate_runs(film, rows, [s.times for s in samplings], grid, cache=cache)
+    return {run.name: (s, sol, sol.gap_at(experiment.radius_m, s.time_index, s.r_m))
+            for run, s, sol in zip(runs, samplings, sols)}

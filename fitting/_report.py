@@ -8,15 +8,33 @@ from pathlib import Path
 import numpy as np
 
 
+def rigid_central_gap(experiment, run, initial_gap_m: float, times) -> np.ndarray:
+    """Reynolds' rigid-sphere central gap (m) at ``times`` (s): the paper's dashed line.
+
+    ``F = 6 pi eta R^2 (-dx0/dt) / x0`` with the spring ``F = k (x0 - h00 + d(t))``, d the
+    motor travel: one scalar ODE, integrated by scipy (no solver program to compile).
+    """
+    from scipy.integrate import solve_ivp
+
+    drag = 6.0 * np.pi * experiment.viscosity_Pa_s * experiment.radius_m**2
+    k, v, stop = experiment.stiffness_N_per_m, run.velocity_m_per_s, run.motor_stop_s
+
+    def rate(t, x):
+        travel = v * (t if stop is None else min(t, stop))
+        return -k * (x - initial_gap_m + travel) * x / drag
+
+    times = np.asarray(times, dtype=float)
+    sol = solve_ivp(rate, (0.0, float(times[-1])), [initial_gap_m], t_eval=times,
+                    method="LSODA", rtol=1e-9, atol=1e-15)
+    return sol.y[0]
+
+
 def write_plots(out: Path, experiment, result, predictions) -> None:
     """profiles.png, central_gap.png (with rigid Reynolds), residuals.png, loss.png."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    import ehdjax as ej
-    from ehdjax._runs import grid_for, scene_for
 
     names = list(predictions)
     n = len(names)
@@ -48,9 +66,8 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
         ax.plot(s.times[s.time_index[centre]], s.h_m[centre] * 1e9, "o", ms=3, color=f"C{k}",
                 label=f"{name} measured (r = {np.min(s.r_m) * 1e6:.3g} um)")
         ax.plot(s.times, np.asarray(sol.h[:, 0]) * 1e9, "-", color=f"C{k}", label=f"{name} fit")
-        rigid = scene_for(experiment, run, ej.Rigid(), result.initial_gap_nm[name] * 1e-9)
-        rsol = ej.simulate(rigid, s.times, grid_for(experiment, [run], n=41))
-        ax.plot(s.times, np.asarray(rsol.h[:, 0]) * 1e9, "--", color=f"C{k}", lw=1,
+        rigid = rigid_central_gap(experiment, run, result.initial_gap_nm[name] * 1e-9, s.times)
+        ax.plot(s.times, rigid * 1e9, "--", color=f"C{k}", lw=1,
                 label=f"{name} rigid (Reynolds)")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("central gap (nm)")
@@ -127,8 +144,9 @@ def write_report(result, payload, plots: bool = True) -> str:
         lines.append(f"| {name} | " + " | ".join(f"{x:.3f}" for x in row) + " |")
     lines += ["", "Standard errors assume independent Gaussian noise of the estimated size and "
               "a correct model; the numerical error is checked against them (above)."]
+    lines.append("")
     if plots:
-        lines += ["", "![profiles](profiles.png)", "![central gap](central_gap.png)",
+        lines += ["![profiles](profiles.png)", "![central gap](central_gap.png)",
                   "![residuals](residuals.png)", "![loss](loss.png)"]
     return "\n".join(lines) + "\n"
 
@@ -153,7 +171,7 @@ def summary(result) -> str:
     else:
         lines.append(f"E     > {e_info['lower_bound_95_Pa']:.3g} Pa (95 %; E is not "
                      f"identifiable from these data){tag}")
-    if result.model == "kelvin-voigt":
+    if result.model == "kelvin-voigt" and result.solid_viscosity_upper_95_Pa_s is None:
         lines.append(f"eta_s = {result.solid_viscosity_Pa_s:.6g} +- "
                      f"{result.solid_viscosity_stderr_Pa_s:.2g} Pa s{tag}")
     elif result.solid_viscosity_upper_95_Pa_s is not None:

@@ -145,9 +145,11 @@ def _run(args) -> int:
 
             (tmp / "report.md").write_text(write_report(result, payload, plots=not args.no_plots))
             if not args.no_plots:
-                predictions = predict(experiment, result.young_modulus_Pa,
-                                      result.solid_viscosity_Pa_s, result.initial_gap_nm,
-                                      result.grid_n)
+                from ehdjax._config import cache_dir
+
+                eta = result.solid_viscosity_Pa_s if result.model == "kelvin-voigt" else None
+                predictions = predict(experiment, result.young_modulus_Pa, eta,
+                                      result.initial_gap_nm, result.grid_n, cache=cache_dir())
                 write_plots(tmp, experiment, result, predictions)
     except OutputExistsError as err:  # the folder appeared while the fit ran
         raise UsageError(str(err)) from None
