@@ -190,9 +190,12 @@ def _simulate_command(args) -> int:
     start = time.perf_counter()
     try:
         experiment = load_experiment(args.experiment)
-        grid = experiment_grid(experiment, n=args.grid_n)
-    except (ExperimentError, ValueError) as err:
+    except ExperimentError as err:
         raise UsageError(str(err)) from None
+    try:
+        grid = experiment_grid(experiment, n=args.grid_n)
+    except ValueError as err:
+        raise UsageError(f"--grid-n {args.grid_n}: {err}") from None
     check_output_folder(args.out, args.force)  # before any work
 
     film = FilmSpec(layer=experiment.thickness_m is not None,
@@ -202,7 +205,9 @@ def _simulate_command(args) -> int:
         length = float(np.sqrt(2 * experiment.radius_m * run.initial_gap_m))
         sampling = run_sampling(run, length)
         if sampling.r_m.size and np.max(sampling.r_m) > grid.r[-1] * length:
-            raise UsageError(f"{run.profiles_path}: radii beyond the domain")
+            raise UsageError(
+                f"{run.profiles_path}: r_um up to {np.max(sampling.r_m) * 1e6:g} reaches "
+                f"beyond the model's domain ({grid.r[-1] * length * 1e6:g} um)")
         if not sampling.times[-1] > 0:
             raise UsageError(f"{run.profiles_path or args.experiment}: run {run.index} "
                              f"({run.name}) has no save time after t = 0")
