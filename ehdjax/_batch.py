@@ -34,6 +34,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ._exported import read_exported, source_digest, versions, write_atomically
 from ._status import status_message
 
 # Output fields of the program, in order (a subset of ``Solution``'s, all arrays).
@@ -245,7 +246,7 @@ def _compiled_call(film, grid, options, params, ts, matrix, cache):
 
     path = None if cache is None else Path(cache) / "programs" / (
         _key(film, grid, options, params.shape, ts.shape) + ".jaxexport")
-    exported = _read_exported(path)
+    exported = read_exported(path)
     if exported is None:
         from ._integrate import _checks_without_callbacks
 
@@ -257,28 +258,10 @@ def _compiled_call(film, grid, options, params, ts, matrix, cache):
                 return fn
             try:
                 exported = jax.export.export(fn)(params, ts, matrix)
-                _write_atomically(path, exported.serialize())
+                write_atomically(path, exported.serialize())
             except Exception:  # e.g. flatbuffers missing: trace-only, still correct
                 return fn
     return jax.jit(exported.call)
-
-
-def _read_exported(path):
-    if path is None or not path.is_file():
-        return None
-    try:
-        from jax import export
-
-        return export.deserialize(bytearray(path.read_bytes()))
-    except Exception:  # a truncated or foreign file: trace again and rewrite it
-        return None
-
-
-def _write_atomically(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def _key(film, grid, options, params_shape, ts_shape) -> str:
@@ -286,7 +269,7 @@ def _key(film, grid, options, params_shape, ts_shape) -> str:
     import jax
 
     h = hashlib.sha256()
-    for part in (_FORMAT, _source_digest(), _versions(), jax.default_backend(),
+    for part in (_FORMAT, _source_digest(), versions(), jax.default_backend(),
                  repr(film), repr(grid), "default" if options is None else repr(options), repr(tuple(params_shape)),
                  repr(tuple(ts_shape)), os.environ.get("EQX_ON_ERROR", "")):
         h.update(str(part).encode())
@@ -296,21 +279,4 @@ def _key(film, grid, options, params_shape, ts_shape) -> str:
 
 def _source_digest() -> str:
     """Digest of ehdjax's own source: an edited solver never loads an old program."""
-    h = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.glob("*.py")):
-        h.update(path.name.encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()
-
-
-def _versions() -> str:
-    from importlib import metadata
-
-    names = ("jax", "jaxlib", "equinox", "diffrax", "lineax", "optimistix")
-    found = []
-    for name in names:
-        try:
-            found.append(f"{name}={metadata.version(name)}")
-        except metadata.PackageNotFoundError:
-            found.append(f"{name}=?")
-    return ",".join(found)
+    return source_digest(Path(__file__).parent)

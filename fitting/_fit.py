@@ -29,12 +29,12 @@ from typing import Callable
 
 import numpy as np
 
-import ehdjax as ej
+from ehdjax._config import require_x64
 from ehdjax._experiment import Experiment, ExperimentError
-from ehdjax._runs import sampling_for
+from ehdjax._layout import run_sampling as sampling_for
 
 from . import _uncertainty as unc
-from ._model import Batch, Model, fit_grid, make_batch, wider
+from ._model import Batch, Model, Tolerance, fit_grid, make_batch, wider
 from ._optimizer import Minimum, gauss_newton_step, minimise, standard_errors
 from ._parameters import Layout, bounds, time_scale, trust_radius
 
@@ -188,8 +188,9 @@ class FitResult:
 class _Context:
     """What every model fit of one experiment shares: runs, batch, constants, timing."""
 
-    def __init__(self, experiment: Experiment, runs, settings: FitSettings, say):
+    def __init__(self, experiment: Experiment, runs, settings: FitSettings, say, cache):
         self.experiment, self.runs, self.settings, self.say = experiment, runs, settings, say
+        self.cache = cache
         self.batch: Batch = make_batch(runs)
         self.n_points = int(np.sum(np.asarray(self.batch.mask)))
         self.t_scale = time_scale(runs)
@@ -202,13 +203,12 @@ class _Context:
             self._grids[n] = fit_grid(self.experiment, self.runs, n)
         return self._grids[n]
 
-    def options(self, rtol: float):
-        return ej.SolverOptions(rtol=rtol, atol=rtol, adjoint="forward",
-                                unroll_stages=self.settings.unroll_stages)
+    def options(self, rtol: float) -> Tolerance:
+        return Tolerance(rtol, self.settings.unroll_stages)
 
     def model(self, layout: Layout, fixed, n: int, rtol: float | None = None) -> Model:
         m = Model(self.experiment, layout, self.batch, fixed, self.grid(n),
-                  self.options(self.settings.rtol if rtol is None else rtol))
+                  self.options(self.settings.rtol if rtol is None else rtol), self.cache)
         self.models.append(m)
         return m
 
@@ -226,19 +226,22 @@ class _Context:
 
 
 def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
-        progress: Callable[[str], None] | None = None) -> FitResult:
+        progress: Callable[[str], None] | None = None, cache=None) -> FitResult:
     """Fit the film of ``experiment`` to its measured profiles (all runs jointly).
+
+    ``progress`` receives one line per iteration; ``cache`` is a folder that keeps the
+    compiled programs between processes (``ehdjax._config.cache_dir()``; None: none).
 
     Raises ``ExperimentError`` when no run has profiles, ``RuntimeError`` when the model
     cannot simulate the runs at any start value.
     """
-    ej.require_x64()
+    require_x64()
     started = time.perf_counter()
     say = progress or (lambda text: None)
     runs = [run for run in experiment.runs if run.t_s.size]
     if not runs:
         raise ExperimentError(f"{experiment.path}: no run has measured profiles to fit")
-    ctx = _Context(experiment, runs, settings, say)
+    ctx = _Context(experiment, runs, settings, say, cache)
     free_gap = settings.fit_initial_gap
     free_runs = tuple(i for i, run in enumerate(runs)
                       if (free_gap if free_gap is not None else not run.initial_gap_given))
@@ -414,7 +417,8 @@ def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
     tight = ctx.settings.rtol / 100.0
     fine = []
     for grid in (ctx.grid(2 * n - 1), ctx.grid(4 * n - 3), wider(ctx.grid(n))):
-        model = Model(ctx.experiment, layout, ctx.batch, fixed, grid, ctx.options(tight))
+        model = Model(ctx.experiment, layout, ctx.batch, fixed, grid, ctx.options(tight),
+                      ctx.cache)
         ctx.models.append(model)
         loss, res = model.residuals(raw.theta)
         if not math.isfinite(loss):
@@ -667,8 +671,8 @@ def _scan_young_modulus(ctx: _Context) -> float:
     """Best elastic E on a log grid 1 kPa..1 GPa (coarse grid, loose tolerance, h00 as
     estimated), refined by a parabola through the best three; one batched call."""
     layout = Layout(True, False, "fixed_tau", (), len(ctx.runs))
-    model = Model(ctx.experiment, layout, ctx.batch, (0.0, 0.0), ctx.grid(61), ej.SolverOptions(
-        rtol=1e-4, atol=1e-4))
+    model = Model(ctx.experiment, layout, ctx.batch, (0.0, 0.0), ctx.grid(61),
+                  Tolerance(1e-4), ctx.cache)
     candidates = np.log(np.logspace(3, 9, 13))
     values = model.losses(candidates[:, None])
     if not np.any(np.isfinite(values)):

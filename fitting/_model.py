@@ -16,9 +16,11 @@ A failed solve anywhere makes the loss +inf (and zeroes r and J), never NaN.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-import functools
+import os
 import time
+from pathlib import Path
 from typing import NamedTuple
 
 import jax
@@ -26,8 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import ehdjax as ej
-from ehdjax._integrate import _checks_without_callbacks
-from ehdjax._runs import grid_for, sampling_for
+from ehdjax._layout import experiment_grid as grid_for
+from ehdjax._layout import run_sampling as sampling_for
 from ehdjax._sampling import gap_at_points
 
 from ._parameters import Layout
@@ -132,8 +134,21 @@ def make_batch(runs) -> Batch:
     )
 
 
-def _run_residuals(structure: Structure, viscoelastic: bool, grid, options):
+class Tolerance(NamedTuple):
+    """The solver settings of a residual program (static; ``SolverOptions`` is built only
+    when a program is traced, so that a cached program never imports the solver)."""
+
+    rtol: float
+    unroll_stages: bool = False
+
+    def options(self):
+        return ej.SolverOptions(rtol=self.rtol, atol=self.rtol, adjoint="forward",
+                                unroll_stages=self.unroll_stages)
+
+
+def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: Tolerance):
     """``f(apparatus, log_e, tau, offset_nm, run) -> (res_nm (P,), ok)`` for one run."""
+    options = tolerance.options()
 
     def f(app, log_e, tau, offset, run):
         v, h00, t_stop, times, idx, r, h, mask = run
@@ -162,36 +177,36 @@ def _finish(res, ok, jac=None):
     return out if jac is None else out + (jnp.where(good, jac, 0.0),)
 
 
-@functools.lru_cache(maxsize=32)
 def _residual_program(structure: Structure, layout: Layout, grid, options):
+    """``(evaluate, losses)``, plain functions of (theta, batch, apparatus, fixed) with
+    batch and apparatus as tuples (what ``jax.export`` serialises)."""
     f = _run_residuals(structure, layout.viscoelastic, grid, options)
 
-    def residuals(theta, batch: Batch, app, fixed):
+    def residuals(theta, batch, app, fixed):
+        batch, app = Batch(*batch), Apparatus(*app)
         log_e, tau, offsets = layout.unpack(theta, fixed, batch.velocity.shape[0])
         return jax.lax.map(lambda a: f(app, log_e, tau, a[-1], a[:-1]),
                            tuple(batch) + (offsets,))
 
-    @jax.jit
     def evaluate(theta, batch, app, fixed):
         return _finish(*residuals(theta, batch, app, fixed))
 
-    @jax.jit
     def losses(thetas, batch, app, fixed):
         return jax.lax.map(lambda th: _finish(*residuals(th, batch, app, fixed))[0], thetas)
 
     return evaluate, losses
 
 
-@functools.lru_cache(maxsize=32)
 def _jacobian_program(structure: Structure, layout: Layout, grid, options):
+    """``evaluate(theta, batch, apparatus, fixed) -> (loss, r, J)``, a plain function."""
     f = _run_residuals(structure, layout.viscoelastic, grid, options)
     n_material = layout.n_material
     onehot = np.zeros((layout.n_runs, len(layout.free_gap_runs)))
     for col, run_index in enumerate(layout.free_gap_runs):
         onehot[run_index, col] = 1.0
 
-    @jax.jit
     def evaluate(theta, batch, app, fixed):
+        batch, app = Batch(*batch), Apparatus(*app)
         n_runs = batch.velocity.shape[0]
         _, _, offsets = layout.unpack(theta, fixed, n_runs)
 
@@ -217,44 +232,78 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options):
     return evaluate
 
 
+def _without_callbacks():
+    """equinox's checks in their callback-free form while a program is traced. The
+    commands set ``EQX_ON_ERROR=nan`` before equinox loads, which already is that form:
+    then nothing (not even the solver) needs importing here."""
+    if os.environ.get("EQX_ON_ERROR") == "nan":
+        return contextlib.nullcontext()
+    from ehdjax._integrate import _checks_without_callbacks
+
+    return _checks_without_callbacks()
+
+
+# Compiled programs of this process, by (kind, structure, layout, grid, options, shapes,
+# cache): a fit calls each many times, and the tests run many fits.
+_COMPILED: dict = {}
+
+
+def _compiled(kind: str, structure, layout, grid, options, args, cache):
+    from ehdjax._exported import exported_jit
+
+    shapes = tuple(jax.tree_util.tree_leaves(jax.tree_util.tree_map(
+        lambda a: (tuple(a.shape), str(a.dtype)), args)))
+    key = (kind, structure, layout, grid, options, shapes, cache)
+    if key not in _COMPILED:
+        def make():
+            if kind == "jacobian":
+                return _jacobian_program(structure, layout, grid, options)
+            return _residual_program(structure, layout, grid, options)[kind == "losses"]
+
+        _COMPILED[key] = exported_jit(make, args, key[:-1], cache,
+                                      sources=[Path(__file__).parent])
+    return _COMPILED[key]
+
+
 class Model:
     """The residual model of one experiment's runs on one grid and tolerance.
 
     ``fixed`` holds the values of parameters that are not free (log E, tau or eta_s: see
-    ``Layout.unpack``). Calls run outside any trace and return numpy values.
+    ``Layout.unpack``); ``cache`` a folder for the compiled programs (``_exported``), or
+    None. Calls run outside any trace and return numpy values.
     """
 
-    def __init__(self, experiment, layout: Layout, batch: Batch, fixed, grid, options):
+    def __init__(self, experiment, layout: Layout, batch: Batch, fixed, grid, options,
+                 cache=None):
         self.experiment, self.layout, self.batch, self.grid, self.options = (
             experiment, layout, batch, grid, options)
         self.structure = Structure(experiment.thickness_m is not None)
         self.apparatus = Apparatus.of(experiment)
         self.fixed = jnp.asarray(fixed, dtype=jnp.float64)
+        self.cache = cache
         self.evaluation_times: list[float] = []
 
     def jacobian(self, theta):
         """(loss nm^2, residuals (R*P,) nm, Jacobian (R*P, n_theta))."""
-        program = _jacobian_program(self.structure, self.layout, self.grid, self.options)
-        return self._call(program, theta)
+        return self._call("jacobian", jnp.asarray(theta, dtype=jnp.float64))
 
     def residuals(self, theta):
         """(loss nm^2, residuals (R*P,) nm)."""
-        program = _residual_program(self.structure, self.layout, self.grid, self.options)[0]
-        return self._call(program, theta)
+        return self._call("residuals", jnp.asarray(theta, dtype=jnp.float64))
 
     def losses(self, thetas):
         """Losses (K,) of K parameter vectors (K, n_theta), in one compiled call."""
-        program = _residual_program(self.structure, self.layout, self.grid, self.options)[1]
-        with _checks_without_callbacks():
-            return np.asarray(program(jnp.asarray(thetas, dtype=jnp.float64), self.batch,
-                                      self.apparatus, self.fixed))
+        return self._call("losses", jnp.asarray(thetas, dtype=jnp.float64))[0]
 
-    def _call(self, program, theta):
+    def _call(self, kind, theta):
         start = time.perf_counter()
+        args = (theta, tuple(self.batch), tuple(self.apparatus), self.fixed)
         # The whole program traces without host callbacks, so the persistent cache
         # can keep it (derivative rules are traced after simulate returns).
-        with _checks_without_callbacks():
-            out = jax.block_until_ready(program(jnp.asarray(theta, dtype=jnp.float64),
-                                                self.batch, self.apparatus, self.fixed))
+        with _without_callbacks():
+            program = _compiled(kind, self.structure, self.layout, self.grid, self.options,
+                                args, self.cache)
+            out = jax.block_until_ready(program(*args))
         self.evaluation_times.append(time.perf_counter() - start)
+        out = out if isinstance(out, tuple) else (out,)
         return tuple(float(o) if o.ndim == 0 else np.asarray(o) for o in out)

@@ -136,7 +136,9 @@ def _run(args) -> int:
         lambda text: print(text, file=sys.stderr, flush=True))
     say(f"fitting {path} ({sum(r.t_s.size for r in experiment.runs)} points, "
         f"{len(experiment.runs)} runs)")
-    result = fit(experiment, settings, progress=say)
+    from ehdjax._config import cache_dir
+
+    result = fit(experiment, settings, progress=say, cache=cache_dir())
     payload = _payload(result, path)
     try:
         with atomic_output(args.out, args.force) as tmp:
@@ -145,8 +147,6 @@ def _run(args) -> int:
 
             (tmp / "report.md").write_text(write_report(result, payload, plots=not args.no_plots))
             if not args.no_plots:
-                from ehdjax._config import cache_dir
-
                 eta = result.solid_viscosity_Pa_s if result.model == "kelvin-voigt" else None
                 predictions = predict(experiment, result.young_modulus_Pa, eta,
                                       result.initial_gap_nm, result.grid_n, cache=cache_dir())
