@@ -28,6 +28,8 @@ _EXPORTS = {
     "influence_matrix": "_kernel",
     "BondedLayer": "_layer", "layer_correction_matrix": "_layer", "layer_grid": "_layer",
     "layer_transfer": "_layer",
+    "ResponseModel": "_response", "ResponseResult": "_response", "response": "_response",
+    "response_model": "_response",
     "Scales": "_scales",
     "Drive": "_scene", "Fluid": "_scene", "Scene": "_scene", "SceneError": "_scene",
     "Sphere": "_scene", "paper_scene": "_scene",
@@ -60,6 +62,8 @@ if TYPE_CHECKING:  # static analysers see the names as plain imports
     from ._layer import (BondedLayer, layer_correction_matrix, layer_grid,  # noqa: F401
                          layer_transfer)
     from ._observables import peak_strain  # noqa: F401
+    from ._response import (ResponseModel, ResponseResult, response,  # noqa: F401
+                            response_model)
     from ._scales import Scales  # noqa: F401
     from ._scene import Drive, Fluid, Scene, SceneError, Sphere, paper_scene  # noqa: F401
     from ._solids import (AbstractElastic, AbstractSolid, HalfSpace,  # noqa: F401

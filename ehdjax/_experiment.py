@@ -111,14 +111,15 @@ class Run:
 class Experiment:
     """The apparatus and its runs, in SI units.
 
-    ``viscosity_Pa_s`` (Pa s), ``radius_m`` (m), ``stiffness_N_per_m`` (N/m),
+    ``viscosity_Pa_s`` (Pa s), ``radius_m`` (m), ``stiffness_N_per_m`` (N/m; None only
+    when loaded with ``require_runs=False`` from a file without ``[spring]``),
     ``poisson_ratio`` (-), ``thickness_m`` (m, ``None`` for a half-space).
     """
 
     path: Path
     viscosity_Pa_s: float
     radius_m: float
-    stiffness_N_per_m: float
+    stiffness_N_per_m: float | None
     poisson_ratio: float
     thickness_m: float | None
     runs: tuple[Run, ...]
@@ -135,10 +136,13 @@ def _warn(message: str) -> None:
 # --------------------------------------------------------------------------- TOML
 
 
-def load_experiment(path: str | os.PathLike[str]) -> Experiment:
+def load_experiment(path: str | os.PathLike[str], *, require_runs: bool = True) -> Experiment:
     """Read an experiment TOML file and the profiles CSVs it names.
 
     Values are converted to SI. Raises :class:`ExperimentError` for any bad input.
+    ``require_runs=False`` (for ``ehdjax response``, which needs only the fluid, the
+    sphere and the film) makes ``[spring]`` and ``[[run]]`` optional: without them
+    ``stiffness_N_per_m`` is None and ``runs`` empty; given, they are checked as usual.
     """
     path = Path(path)
     doc = _read_toml(path)
@@ -147,7 +151,10 @@ def load_experiment(path: str | os.PathLike[str]) -> Experiment:
 
     viscosity = _required(doc, "fluid", "viscosity_Pa_s", where)
     radius = _required(doc, "sphere", "radius_m", where)
-    stiffness = _required(doc, "spring", "stiffness_N_per_m", where)
+    if require_runs or "spring" in doc:
+        stiffness = _required(doc, "spring", "stiffness_N_per_m", where)
+    else:
+        stiffness = None
     film = _table(doc, "film", where, required=True)
     poisson = _number(film, "poisson_ratio", f"{where}: [film] ", required=True)
     if not 0.0 <= poisson <= 0.5:
@@ -164,9 +171,8 @@ def load_experiment(path: str | os.PathLike[str]) -> Experiment:
                   "real probes lie within 1e-7..1 m: is it in millimetres or micrometres "
                   "instead of metres?")
 
-    runs = tuple(
-        _parse_run(table, i, path, radius) for i, table in enumerate(_run_tables(doc, where), 1)
-    )
+    tables = _run_tables(doc, where) if require_runs or doc.get("run") else []
+    runs = tuple(_parse_run(table, i, path, radius) for i, table in enumerate(tables, 1))
     _warn_duplicate_names(runs, where)
     return Experiment(
         path=path,

@@ -25,7 +25,7 @@ from ._grid import RadialGrid, make_grid
 from ._rosenbrock import Rodas5P
 from ._scales import Groups, Scales
 from ._scene import Scene, SceneError
-from ._solids import MotorTravel, Spring
+from ._solids import MotorTravel, Oscillation, Spring
 from ._status import STATUS_MESSAGES as STATUS_MESSAGES
 from ._status import status_message as status_message
 from ._validity import MAX_STRAIN as MAX_STRAIN
@@ -266,9 +266,14 @@ def build_dynamics(scene: Scene, grid: RadialGrid):
     groups = Groups.of(scene, scales)
     drive = scene.drive
     t_stop = None if drive.motor_stop is None else drive.motor_stop / scales.time
+    oscillation = None
+    if drive.oscillation_amplitude is not None:
+        oscillation = Oscillation(
+            amplitude=drive.oscillation_amplitude / scales.gap,
+            omega=2.0 * jnp.pi * drive.oscillation_frequency * scales.time)
     spring = Spring(
         sigma=scales.force / (drive.stiffness * scales.gap), motor=MotorTravel(t_stop),
-        x00=groups.initial_gap, v=groups.velocity,
+        x00=groups.initial_gap, v=groups.velocity, oscillation=oscillation,
     )
     return scene.solid.dynamics(scales, groups, grid, spring), scales
 

@@ -393,6 +393,24 @@ class BondedLayer(AbstractElastic):
             grid, self.thickness / scales.radius, self.poisson_ratio)
         return half_space_factor(self, scales) * (influence_operand(grid) + correction)
 
+    def compliance_factor(self, scales, omega):
+        """``lam = half_space_factor`` (carries E and nu), real."""
+        del omega
+        return half_space_factor(self, scales) + 0.0j
+
+    def compliance_matrix(self, scales, grid):
+        """``M + dM(T/L, nu)``: numpy when T/L and nu are concrete (``ehdjax.response``
+        then factors it once per gap), a JAX array when traced."""
+        from ._kernel import influence_matrix
+
+        correction = layer_correction_matrix(
+            grid, self.thickness / scales.radius, self.poisson_ratio)
+        try:
+            return influence_matrix(grid) + np.asarray(correction)
+        except (TypeError, jax.errors.ConcretizationTypeError,
+                jax.errors.TracerArrayConversionError):
+            return jnp.asarray(influence_matrix(grid)) + correction
+
 
 # --------------------------------------------------------------------------- grid
 

@@ -77,21 +77,32 @@ class Sphere(eqx.Module):
 class Drive(eqx.Module):
     """Cantilever spring whose far end a motor drives toward the film.
 
-    ``x0(t) = initial_gap - velocity * min(t, motor_stop) + F(t) / stiffness``.
+    ``x0(t) = initial_gap - d(t) + F(t) / stiffness`` with the motor travel
+    ``d(t) = velocity * min(t, motor_stop) + oscillation_amplitude * sin(2 pi
+    oscillation_frequency t)``.
 
     Attributes:
         stiffness: k in N/m.
-        velocity: motor velocity V in m/s (positive = approach).
+        velocity: motor velocity V in m/s (positive = approach). It also sets the
+            solver's time unit h00 / V: for an oscillation about a held gap
+            (``motor_stop=0``) choose about the oscillation's peak speed
+            ``2 pi f A`` (see docs/response.md).
         initial_gap: h00, the undeformed central gap at rest at t = 0, in m.
         motor_stop: time in s at which the motor stops (None: it never stops).
+        oscillation_amplitude: A in m of a sinusoidal motor travel on top of the
+            schedule (None, the default: no oscillation, the same program as without).
+        oscillation_frequency: its frequency f in Hz (given together with the amplitude).
     """
 
     stiffness: jax.Array
     velocity: jax.Array
     initial_gap: jax.Array
     motor_stop: jax.Array | None
+    oscillation_amplitude: jax.Array | None
+    oscillation_frequency: jax.Array | None
 
-    def __init__(self, stiffness, velocity, initial_gap, motor_stop=None):
+    def __init__(self, stiffness, velocity, initial_gap, motor_stop=None, *,
+                 oscillation_amplitude=None, oscillation_frequency=None):
         self.stiffness = as_parameter(stiffness, "Drive.stiffness [N/m]")
         self.velocity = as_parameter(velocity, "Drive.velocity [m/s]")
         self.initial_gap = as_parameter(initial_gap, "Drive.initial_gap [m]")
@@ -100,6 +111,15 @@ class Drive(eqx.Module):
             if motor_stop is None
             else as_parameter(motor_stop, "Drive.motor_stop [s]", allow_zero=True)
         )
+        if (oscillation_amplitude is None) != (oscillation_frequency is None):
+            raise SceneError("Drive: give oscillation_amplitude [m] and "
+                             "oscillation_frequency [Hz] together, or neither")
+        self.oscillation_amplitude = (
+            None if oscillation_amplitude is None else as_parameter(
+                oscillation_amplitude, "Drive.oscillation_amplitude [m]", allow_zero=True))
+        self.oscillation_frequency = (
+            None if oscillation_frequency is None else as_parameter(
+                oscillation_frequency, "Drive.oscillation_frequency [Hz]"))
 
 
 class Scene(eqx.Module):

@@ -53,25 +53,49 @@ class MotorTravel(eqx.Module):
         return 1.0 if self.t_stop is None else jnp.where(t < self.t_stop, 1.0, 0.0)
 
 
-class Spring(eqx.Module):
-    """``x0 = x00 - v d(t) + sigma F`` with ``sigma = P L^2 / (k H)`` (nondimensional).
+class Oscillation(eqx.Module):
+    """A sinusoidal motor travel ``a sin(omega t)`` (nondimensional: ``a`` in units of the
+    gap scale H, ``omega`` in radians per time unit ``h00 / V``), added to the schedule."""
 
-    ``x00`` and ``v`` are the initial gap and motor velocity groups (1 in value).
+    amplitude: jax.Array
+    omega: jax.Array
+
+    def travel(self, t):
+        return self.amplitude * jnp.sin(self.omega * t)
+
+    def velocity(self, t):
+        return self.amplitude * self.omega * jnp.cos(self.omega * t)
+
+
+class Spring(eqx.Module):
+    """``x0 = x00 - v d(t) - d_osc(t) + sigma F`` with ``sigma = P L^2 / (k H)``
+    (nondimensional).
+
+    ``x00`` and ``v`` are the initial gap and motor velocity groups (1 in value);
+    ``oscillation`` (None: none, the same program as before it existed) adds a sinusoidal
+    travel ``d_osc`` of the motor on top of the approach/stop schedule.
     """
 
     sigma: jax.Array
     motor: MotorTravel
     x00: jax.Array
     v: jax.Array
+    oscillation: Oscillation | None = None
+
+    def travel(self, t):
+        """The motor's travel in units of H (approach positive)."""
+        d = self.v * self.motor.travel(t)
+        return d if self.oscillation is None else d + self.oscillation.travel(t)
 
     def x0(self, t, force):
-        return self.x00 - self.v * self.motor.travel(t) + self.sigma * force
+        return self.x00 - self.travel(t) + self.sigma * force
 
     def force(self, t, x0):
-        return (x0 - self.x00 + self.v * self.motor.travel(t)) / self.sigma
+        return (x0 - self.x00 + self.travel(t)) / self.sigma
 
     def drive_velocity(self, t):
-        return self.v * self.motor.velocity(t)
+        u = self.v * self.motor.velocity(t)
+        return u if self.oscillation is None else u + self.oscillation.velocity(t)
 
 
 class AbstractDynamics(eqx.Module):
@@ -112,10 +136,39 @@ class AbstractDynamics(eqx.Module):
 
 
 class AbstractSolid(eqx.Module):
-    """A film model. ``dynamics(scales, groups, grid, spring)`` builds the coupled system."""
+    """A film model. ``dynamics(scales, groups, grid, spring)`` builds the coupled system;
+    ``complex_compliance(scales, grid, omega)`` its linear response at a frequency."""
 
     @abc.abstractmethod
     def dynamics(self, scales, groups, grid: RadialGrid, spring: Spring) -> AbstractDynamics: ...
+
+    # The linear response at a frequency, the interface of every linear (visco)elastic
+    # film (``ehdjax.response``): w_hat = compliance_factor(omega) * compliance_matrix @
+    # p_hat. The factor carries the frequency and the moduli (proportional to
+    # 1 / E*(omega), the complex modulus); the matrix is the film's spatial response,
+    # the same at every frequency, so the response factors it once per grid and gap. A
+    # new viscoelastic model implements ``compliance_factor`` (and inherits its elastic
+    # branch's matrix).
+
+    def compliance_factor(self, scales, omega):
+        """Complex scalar (traced) in front of ``compliance_matrix`` at angular frequency
+        ``omega`` (nondimensional: radians per ``scales.time``)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} has no complex compliance (ehdjax.response needs one)")
+
+    def compliance_matrix(self, scales, grid: RadialGrid):
+        """The real (N, N_free) spatial part of the complex compliance: numpy where it is
+        a constant of the grid and the film's concrete shape parameters, a JAX array
+        where it depends on a traced value; None for a film that does not deflect."""
+        raise NotImplementedError(
+            f"{type(self).__name__} has no complex compliance (ehdjax.response needs one)")
+
+    def complex_compliance(self, scales, grid: RadialGrid, omega):
+        """``C*(omega)``, complex (N, N_free): ``w_hat = C* @ p_hat`` (None: rigid)."""
+        matrix = self.compliance_matrix(scales, grid)
+        if matrix is None:
+            return None
+        return self.compliance_factor(scales, omega) * jnp.asarray(matrix)
 
 
 class AbstractElastic(AbstractSolid):
@@ -127,6 +180,14 @@ class AbstractElastic(AbstractSolid):
     @abc.abstractmethod
     def compliance(self, scales, grid: RadialGrid) -> jax.Array:
         """Nondimensional compliance matrix C, shape (N, N_free): w = C @ p_free."""
+
+    def compliance_factor(self, scales, omega):
+        """Elastic: 1 (``compliance`` is the matrix); frequency-independent."""
+        del scales, omega
+        return jnp.asarray(1.0 + 0.0j)
+
+    def compliance_matrix(self, scales, grid):
+        return self.compliance(scales, grid)
 
     def dynamics(self, scales, groups, grid, spring):
         compliance = self.compliance(scales, grid)
@@ -142,6 +203,14 @@ class Rigid(AbstractSolid):
 
     def dynamics(self, scales, groups, grid, spring):
         return RigidDynamics(grid=grid, spring=spring, groups=groups)
+
+    def compliance_factor(self, scales, omega):
+        del scales, omega
+        return jnp.asarray(0.0 + 0.0j)
+
+    def compliance_matrix(self, scales, grid):
+        """None: no deflection (the grid's rigid Reynolds response)."""
+        return None
 
 
 class HalfSpace(AbstractElastic):
@@ -160,6 +229,17 @@ class HalfSpace(AbstractElastic):
         from ._kernel import influence_operand
 
         return half_space_factor(self, scales) * influence_operand(grid)
+
+    def compliance_factor(self, scales, omega):
+        """``lam = half_space_factor`` (carries E and nu), real."""
+        del omega
+        return half_space_factor(self, scales) + 0.0j
+
+    def compliance_matrix(self, scales, grid):
+        """The grid's influence matrix (numpy)."""
+        from ._kernel import influence_matrix
+
+        return influence_matrix(grid)
 
 
 class KelvinVoigt(AbstractSolid):
@@ -193,6 +273,15 @@ class KelvinVoigt(AbstractSolid):
     @property
     def poisson_ratio(self):
         return self.elastic.poisson_ratio
+
+    def compliance_factor(self, scales, omega):
+        """The elastic branch's factor over ``1 + i omega tau``: the complex modulus
+        ``E + i omega eta_s`` in place of E (``omega`` in radians per ``scales.time``)."""
+        tau = self.solid_viscosity / (self.elastic.young_modulus * scales.time)
+        return self.elastic.compliance_factor(scales, omega) / (1.0 + 1j * omega * tau)
+
+    def compliance_matrix(self, scales, grid):
+        return self.elastic.compliance_matrix(scales, grid)
 
     def dynamics(self, scales, groups, grid, spring):
         tau = self.solid_viscosity / (self.elastic.young_modulus * scales.time)

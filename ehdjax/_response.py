@@ -1,0 +1,399 @@
+"""The dynamic response G*(omega, D): the coupled equations linearised about a held gap.
+
+The motor oscillates by a small amplitude about a state held at rest at mean undeformed
+central gap D: p = 0, w = 0, h0 = D + r^2/(2R). To first order in the amplitude
+(``x0 = D + x_hat e^{i omega t}``, ``p = p_hat e^{i omega t}``, ``w = w_hat e^{i omega
+t}``) Reynolds' equation and the film give
+
+    i omega (x_hat + w_hat) = (1 / (12 eta r)) d/dr (r h0^3 dp_hat/dr),
+    w_hat = C*(omega) p_hat,
+
+(the h^3 perturbation multiplies the base pressure gradient, which is zero), and
+
+    G*(omega, D) = F_hat / (-x_hat)      (N/m),  F_hat = Int 2 pi r p_hat dr.
+
+The spring drops out: with the motor at ``d = A e^{i omega t}``, ``x_hat = -A + F_hat/k``
+and the sphere moves by ``x_hat = -A / (1 + G*/k)``, but the ratio F_hat / (-x_hat) is
+a property of fluid and film alone (``ResponseResult.sphere_amplitude`` gives what the
+instrument sees for a given k; ``spring_coupled_response`` solves the system with the
+spring and is tested to give the same G* for any k).
+
+Discretisation: exactly ``ehdjax.simulate``'s (the Reynolds finite volumes of
+``_lubrication`` with the matched far-field Robin condition and its outer force, the
+film's influence matrix with its outer tail), linearised, so G* is the small-amplitude
+limit of the time-domain solve on the same grid (tested). Each gap is solved in its own
+units (``_scales``: gap D, radius sqrt(2 R D), time 1/omega); in them the Reynolds
+matrix A (at h0 = 1 + r^2) and the film matrix M are the same for every (omega, D), and
+the film enters through one complex scalar ``z = i Omega factor`` (the solid's
+``compliance_factor``, times its frequency-independent ``compliance_matrix``; Kelvin-Voigt
+``factor = lam / (1 + i omega tau)``). So
+
+    G_hat = -i Omega a . (kappa A - z M)^{-1} 1,
+
+one complex N x N solve per (omega, D). The default route solves all of them at once
+from one eigen-decomposition ``A V = M V diag(mu)`` per grid (and per gap where the matrix
+depends on the gap, as a bonded layer's does): ``a . (A - zeta M)^{-1} 1 = sum_k c_k /
+(mu_k - zeta)``, O(N) per point, exact to round-off against the direct solves
+(``method="solve"``, batched with vmap; tested). Traced parameters: E, nu, eta_s, eta,
+R, the frequencies and the gaps (the latter two through the similarity of the held state,
+``h0 = d + g r^2``; a layer's thickness only with ``method="solve"``).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _lubrication as lub
+from ._config import require_x64
+from ._grid import RadialGrid, make_grid
+from ._scales import Scales
+from ._scene import Scene, SceneError
+from ._solids import force_weights
+
+
+class ResponseResult(eqx.Module):
+    """G*(omega, D) on a (frequency x gap) grid, SI units.
+
+    Attributes:
+        frequencies_Hz: (F,) frequencies f in Hz (omega = 2 pi f).
+        gaps_m: (G,) mean undeformed central gaps D in m.
+        G: (F, G) complex, G* = F_hat / (-x0_hat) in N/m: real part G' (elastic,
+            in phase), imaginary part G'' (dissipative).
+        rigid: (F, G) the rigid-wall value ``6 pi eta R^2 omega / D`` of G'' (N/m).
+        crossover_distance_m: (F,) D_c = 8 R (eta omega / E*)^(2/3), E* = E/(1 - nu^2)
+            (nan for a rigid film).
+        stiffness: the spring's k in N/m (the scene's), for ``sphere_amplitude``.
+    """
+
+    frequencies_Hz: jax.Array
+    gaps_m: jax.Array
+    G: jax.Array
+    rigid: jax.Array
+    crossover_distance_m: jax.Array
+    stiffness: jax.Array
+
+    @property
+    def G_real(self):
+        """G' in N/m, (F, G)."""
+        return jnp.real(self.G)
+
+    @property
+    def G_imag(self):
+        """G'' in N/m, (F, G)."""
+        return jnp.imag(self.G)
+
+    @property
+    def sphere_amplitude(self):
+        """x0_hat / A, (F, G) complex: the sphere's motion per unit motor amplitude,
+        ``-1 / (1 + G*/k)`` (the motor travel d = A e^{i omega t} approaches)."""
+        return -1.0 / (1.0 + self.G / self.stiffness)
+
+
+def default_response_grid(n: int = 401) -> RadialGrid:
+    """Grid for the response, in units of sqrt(2 R D): ``make_grid(n, r_max=200,
+    core_fraction=0.5)`` (uniform core r < 1.5, matched far field). Wider than the
+    time-domain default (r_max = 10): below D_c the pressure spreads far beyond
+    sqrt(2 R D), and at D = 0.01 D_c r_max = 10 moves G'' by 25 % (docs/response.md)."""
+    return make_grid(n=n, r_max=200.0, core_fraction=0.5)
+
+
+def reduced_modulus(solid):
+    """E* = E / (1 - nu^2) in Pa of the film's elastic branch (None for a rigid film)."""
+    elastic = getattr(solid, "elastic", solid)
+    if not hasattr(elastic, "young_modulus"):
+        return None
+    return elastic.young_modulus / (1.0 - elastic.poisson_ratio**2)
+
+
+def crossover_distance(viscosity, radius, omega, reduced_modulus_Pa):
+    """Leroy & Charlaix's D_c = 8 R (eta omega / E*)^(2/3) in m (E* = E/(1 - nu^2))."""
+    return 8.0 * radius * (viscosity * omega / reduced_modulus_Pa) ** (2.0 / 3.0)
+
+
+# --------------------------------------------------------------------------- operators
+
+
+@functools.lru_cache(maxsize=16)
+def reynolds_matrix(grid: RadialGrid) -> np.ndarray:
+    """A at the held state h0 = 1 + r^2 (units of the gap D), kappa = g = 1:
+    ``gap_rate = A @ p_free``, shape (N_free, N_free), numpy, read-only."""
+    h0 = 1.0 + grid.r**2
+    a = np.asarray(jax.jit(lub.operator_matrix, static_argnums=0)(grid, jnp.asarray(h0)))
+    a.setflags(write=False)
+    return a
+
+
+class Spectrum(eqx.Module):
+    """``a . (A - zeta M)^{-1} 1 = sum_k weights_k / (poles_k - zeta)``, (N_free,) each."""
+
+    poles: jax.Array
+    weights: jax.Array
+
+
+def spectrum(grid: RadialGrid, matrix) -> Spectrum:
+    """Eigen-decomposition of the pencil (A, M) for one film matrix (numpy, concrete);
+    cached by grid and matrix contents."""
+    m_mat = np.ascontiguousarray(np.asarray(matrix, dtype=np.float64)[: grid.n_free])
+    import hashlib
+
+    key = hashlib.sha1(m_mat.tobytes()).hexdigest()
+    return _spectrum(grid, key, m_mat)
+
+
+_SPECTRA: dict = {}
+
+
+def _spectrum(grid: RadialGrid, key: str, m_mat: np.ndarray) -> Spectrum:
+    if (grid, key) in _SPECTRA:
+        return _SPECTRA[(grid, key)]
+    if len(_SPECTRA) > 64:
+        _SPECTRA.clear()
+    from scipy import linalg
+
+    a_mat = reynolds_matrix(grid)
+    mu, v = linalg.eig(a_mat, m_mat)
+    beta = np.linalg.solve(m_mat @ v, np.ones(grid.n_free))
+    alpha = force_weights(grid) @ v
+    spec = Spectrum(poles=jnp.asarray(mu), weights=jnp.asarray(alpha * beta))
+    _SPECTRA[(grid, key)] = spec
+    return spec
+
+
+def _rigid_sum(grid: RadialGrid) -> float:
+    """``a . A^{-1} 1`` (no film)."""
+    return float(force_weights(grid) @ np.linalg.solve(reynolds_matrix(grid),
+                                                      np.ones(grid.n_free)))
+
+
+# --------------------------------------------------------------------------- one point
+
+
+def _point_scales(scene: Scene, omega, gap) -> Scales:
+    """The solver's scales for one (omega, D): gap D, radius sqrt(2 R D), time 1/omega,
+    pressure 12 eta L^2 omega / D^2 (so kappa = 1); constants of the solve."""
+    sg = jax.lax.stop_gradient
+    d, big_r, eta, om = sg(gap), sg(scene.sphere.radius), sg(scene.fluid.viscosity), sg(omega)
+    length = jnp.sqrt(2.0 * big_r * d)
+    return Scales(gap=d, radius=length, time=1.0 / om, pressure=12.0 * eta * length**2 * om / d**2)
+
+
+def _point(scene: Scene, grid: RadialGrid, omega, gap, sum_of, with_matrix=True):
+    """G* in N/m at one (omega in rad/s, D in m); ``sum_of(zeta, matrix)`` returns
+    ``a . (A - zeta M)^{-1} 1``.
+
+    In the point's units the held gap is ``h0 = d + g r^2`` with d = D/H and g = L^2/(2RH)
+    (both 1 in value): the discrete operator is A at d = g = 1, and the similarity of the
+    held state (r -> r sqrt(d/g)) gives the parameters' derivatives through the groups:
+    Reynolds scales by g d^2, the film by sqrt(d/g), the force by d/g.
+    """
+    s = _point_scales(scene, omega, gap)
+    big_r, eta = scene.sphere.radius, scene.fluid.viscosity
+    kappa = s.gap**2 * s.pressure * s.time / (12.0 * eta * s.radius**2)
+    g = s.radius**2 / (2.0 * big_r * s.gap)
+    d = gap / s.gap
+    om = omega * s.time
+    factor = scene.solid.compliance_factor(s, om)
+    matrix = scene.solid.compliance_matrix(s, grid) if with_matrix else None
+    k_eff = kappa * g * d**2
+    zeta = 1j * om * factor * jnp.sqrt(d / g) / k_eff
+    g_hat = -(d / g) * 1j * om * sum_of(zeta, matrix) / k_eff
+    return g_hat * s.force / s.gap
+
+
+def _direct_sum(grid: RadialGrid):
+    """``a . (A - zeta M)^{-1} 1`` by one complex LU (any matrix, traced or not)."""
+    a_mat = jnp.asarray(reynolds_matrix(grid))
+    a = jnp.asarray(force_weights(grid))
+    ones = jnp.ones(grid.n_free)
+
+    def sum_of(zeta, matrix):
+        if matrix is None:
+            return jnp.dot(a, jnp.linalg.solve(a_mat, ones)) + 0.0j
+        system = a_mat - zeta * jnp.asarray(matrix)[: grid.n_free]
+        return jnp.dot(a, jnp.linalg.solve(system, ones + 0.0j))
+
+    return sum_of
+
+
+def _spectral_sum(spec: Spectrum | None, rigid: float):
+    def sum_of(zeta, matrix):
+        del matrix
+        if spec is None:
+            return jnp.asarray(rigid + 0.0j)
+        return jnp.sum(spec.weights / (spec.poles - zeta))
+
+    return sum_of
+
+
+# --------------------------------------------------------------------------- public
+
+
+def _matrix_for(scene: Scene, grid: RadialGrid, gap: float):
+    """The film's matrix at gap D (concrete), or None (rigid); raises if traced."""
+    s = _point_scales(scene, jnp.asarray(1.0), jnp.asarray(gap))
+    matrix = scene.solid.compliance_matrix(s, grid)
+    if matrix is None or isinstance(matrix, np.ndarray):
+        return matrix
+    try:
+        return np.asarray(matrix)
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError,
+            TypeError):
+        raise NotImplementedError from None
+
+
+def _depends_on_gap(scene: Scene) -> bool:
+    """Whether the film matrix changes with D in the gap's units (a layer: T / L_D)."""
+    elastic = getattr(scene.solid, "elastic", scene.solid)
+    return hasattr(elastic, "thickness")
+
+
+class ResponseModel(eqx.Module):
+    """G* at K points (f_k, D_k) with the film's matrices factored once (numpy, at
+    construction): call it inside a jitted, differentiated residual.
+
+    Build with ``response_model(scene, gaps_m, grid)``; then ``model(scene,
+    frequencies_Hz)`` returns complex G* (K,) in N/m for the K pairs (frequencies_Hz[k],
+    gaps_m[k]). The scene passed at call time may carry traced E, eta_s, eta (and
+    frequencies may be traced); it must have the same film type, Poisson ratio and
+    (for a layer) thickness as the one the model was built from.
+    """
+
+    grid: RadialGrid = eqx.field(static=True)
+    gaps_m: jax.Array  # (K,)
+    spectrum_index: jax.Array  # (K,) int, into the stacked spectra
+    spectra: Spectrum | None  # stacked (S, N_free) or None (rigid)
+    rigid_sum: float = eqx.field(static=True)
+
+    def __call__(self, scene: Scene, frequencies_Hz):
+        omegas = 2.0 * jnp.pi * jnp.asarray(frequencies_Hz, dtype=jnp.float64)
+        idx = self.spectrum_index
+
+        def one(omega, gap, i):
+            spec = None if self.spectra is None else jax.tree_util.tree_map(
+                lambda x: x[i], self.spectra)
+            return _point(scene, self.grid, omega, gap,
+                          _spectral_sum(spec, self.rigid_sum), with_matrix=False)
+
+        return jax.vmap(one)(omegas, self.gaps_m, idx)
+
+
+def response_model(scene: Scene, gaps_m, grid: RadialGrid | None = None) -> ResponseModel:
+    """Factor the film's matrices for the gaps ``gaps_m`` (m, concrete, shape (K,)).
+
+    A half-space (or Kelvin-Voigt half-space, or rigid film) needs one factorisation per
+    grid; a bonded layer one per distinct gap (its matrix depends on T / sqrt(2 R D)).
+    """
+    require_x64()
+    grid = default_response_grid() if grid is None else grid
+    gaps = np.asarray(gaps_m, dtype=np.float64).ravel()
+    if gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):
+        raise SceneError(f"gaps must be positive finite numbers (m), got {gaps_m!r}")
+    if _depends_on_gap(scene):
+        keys, index = np.unique(gaps, return_inverse=True)
+    else:
+        keys, index = gaps[:1], np.zeros(gaps.size, dtype=np.int64)
+    mats = [_matrix_for(scene, grid, float(k)) for k in keys]
+    if mats[0] is None:
+        spectra = None
+    else:
+        specs = [spectrum(grid, m) for m in mats]
+        spectra = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *specs)
+    return ResponseModel(grid=grid, gaps_m=jnp.asarray(gaps), spectrum_index=jnp.asarray(index),
+                         spectra=spectra, rigid_sum=_rigid_sum(grid))
+
+
+@functools.partial(jax.jit, static_argnames=("grid",))
+def _solve_points(scene: Scene, omegas, gaps, grid: RadialGrid):
+    """Direct route: one complex LU per point, vmapped over the K points."""
+    sum_of = _direct_sum(grid)
+    return jax.vmap(lambda om, d: _point(scene, grid, om, d, sum_of))(omegas, gaps)
+
+
+@jax.jit
+def _model_points(model: ResponseModel, scene: Scene, frequencies_Hz):
+    return model(scene, frequencies_Hz)
+
+
+def response(scene: Scene, frequencies_Hz, gaps_m, grid: RadialGrid | None = None,
+             method: str = "spectral") -> ResponseResult:
+    """G*(omega, D) = F_hat / (-x0_hat) of ``scene`` held at rest at each gap D.
+
+    Args:
+        scene: fluid, sphere and film (any ``AbstractSolid`` with ``compliance_factor``
+            and ``compliance_matrix``:
+            ``Rigid``, ``HalfSpace``, ``BondedLayer``, ``KelvinVoigt`` of either). The
+            drive is not used except for ``stiffness`` (for ``sphere_amplitude``): G*
+            does not depend on the spring, and the state is held (no approach).
+        frequencies_Hz: (F,) frequencies in Hz.
+        gaps_m: (G,) mean undeformed central gaps in m.
+        grid: radial grid in units of sqrt(2 R D) (default ``default_response_grid()``).
+        method: "spectral" (default: one eigen-decomposition per grid, or per gap for a
+            layer, then O(N) per point) or "solve" (one complex LU per point, batched;
+            works with traced film matrices, e.g. a traced layer thickness).
+
+    Returns:
+        ``ResponseResult`` with G of shape (F, G) in N/m.
+    """
+    require_x64()
+    grid = default_response_grid() if grid is None else grid
+    freqs = np.asarray(frequencies_Hz, dtype=np.float64).ravel()
+    gaps = np.asarray(gaps_m, dtype=np.float64).ravel()
+    if freqs.size == 0 or not np.all(np.isfinite(freqs)) or np.any(freqs <= 0):
+        raise SceneError(f"frequencies must be positive finite numbers (Hz), got "
+                         f"{frequencies_Hz!r}")
+    if gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):
+        raise SceneError(f"gaps must be positive finite numbers (m), got {gaps_m!r}")
+    ff, dd = np.meshgrid(freqs, gaps, indexing="ij")
+    if method == "spectral":
+        try:
+            model = response_model(scene, dd.ravel(), grid)
+        except NotImplementedError:
+            method = "solve"
+        else:
+            g = _model_points(model, scene, jnp.asarray(ff.ravel()))
+    if method == "solve":
+        g = _solve_points(scene, jnp.asarray(2.0 * np.pi * ff.ravel()),
+                          jnp.asarray(dd.ravel()), grid)
+    elif method != "spectral":
+        raise ValueError(f"method must be 'spectral' or 'solve', got {method!r}")
+    g = jnp.reshape(g, ff.shape)
+    eta, big_r = scene.fluid.viscosity, scene.sphere.radius
+    omegas = 2.0 * jnp.pi * jnp.asarray(freqs)
+    rigid = 6.0 * jnp.pi * eta * big_r**2 * omegas[:, None] / jnp.asarray(gaps)[None, :]
+    e_star = reduced_modulus(scene.solid)
+    d_c = (jnp.full(freqs.shape, jnp.nan) if e_star is None
+           else crossover_distance(eta, big_r, omegas, e_star))
+    return ResponseResult(frequencies_Hz=jnp.asarray(freqs), gaps_m=jnp.asarray(gaps), G=g,
+                          rigid=rigid, crossover_distance_m=d_c,
+                          stiffness=scene.drive.stiffness)
+
+
+def spring_coupled_response(scene: Scene, frequency_Hz: float, gap_m: float,
+                            grid: RadialGrid | None = None):
+    """What the instrument sees: the motor driven at ``d = e^{i omega t}`` (unit
+    amplitude) through the scene's spring, the (N_free + 1) complex system for
+    (p_hat, x0_hat) solved directly. Returns (G* = F_hat / (-x0_hat) in N/m, x0_hat per
+    unit motor amplitude). For checking that G* does not depend on k."""
+    grid = default_response_grid() if grid is None else grid
+    omega = 2.0 * np.pi * frequency_Hz
+    s = _point_scales(scene, jnp.asarray(omega), jnp.asarray(gap_m))
+    m = grid.n_free
+    a = jnp.asarray(force_weights(grid))
+    c_star = scene.solid.complex_compliance(s, grid, omega * s.time)
+    film = jnp.zeros((m, m)) if c_star is None else c_star[:m]
+    om = omega * s.time
+    sigma = s.force / (scene.drive.stiffness * s.gap)
+    amplitude = 1.0 / s.gap  # the unit motor amplitude in units of D
+    # rows 0..m-1: A p - i om (x 1 + film p) = 0; row m: x - sigma a.p = -amplitude
+    top = jnp.concatenate([jnp.asarray(reynolds_matrix(grid)) - 1j * om * film,
+                           -1j * om * jnp.ones((m, 1))], axis=1)
+    bottom = jnp.concatenate([-sigma * a[None, :], jnp.ones((1, 1))], axis=1)
+    rhs = jnp.concatenate([jnp.zeros(m), -amplitude * jnp.ones(1)]) + 0.0j
+    sol = jnp.linalg.solve(jnp.concatenate([top, bottom], axis=0), rhs)
+    force_hat, x_hat = jnp.dot(a, sol[:m]), sol[m]
+    return force_hat * s.force / (-x_hat * s.gap), x_hat * s.gap
