@@ -156,21 +156,46 @@ def write_results_md() -> str:
 
     fit = _load("fit")
     if fit:
-        t = fit["timing_s"]
+        t = fit["timings"]
+        cold, warm = t["fit_modulus_cold_split_s"], t["fit_modulus_warm_split_s"]
+
+        def split(d):
+            keys = ("start_scan", "elastic_fit", "kelvin_voigt_fit", "numerical_check")
+            return ", ".join(f"{k.replace('_', ' ')} {d[k]:.1f} s" for k in keys if k in d)
+
+        shift = fit["numerical_shift"]
         lines += ["## Fit (`python benchmarks/bench_fit.py`)", "",
-                  f"Measured {_machine_line(fit['machine'])}. {fit['n_points']} points, three runs, "
-                  f"Kelvin-Voigt, N = {fit['grid_n']}, E, eta_s and three h00 free.", "",
-                  f"- wall time **{fit['wall_time_s']:.1f} s** compile included (target <= 23 s): "
-                  f"start scan {t['start_scan']:.1f} s, compile and first evaluation "
-                  f"{t['compile_and_first_evaluation']:.1f} s, {fit['iterations']} iterations "
-                  f"{t['iterations']:.1f} s; one forward solve {fit['one_forward_solve_s_median']:.3f} s"
-                  + (f"; one evaluation of residuals and Jacobian (all runs, the gradient) "
-                     f"{t['evaluation_median_s']:.2f} s, {t['evaluations']} after the first"
-                     if "evaluation_median_s" in t else ""),
-                  f"- E = {fit['E_Pa']:.6g} Pa +- {100 * fit['E_rel_stderr']:.3f} % "
+                  f"Measured {_machine_line(fit['machine'])}. {fit['n_points']} points in three "
+                  "runs of a Kelvin-Voigt film (E = 1.08 MPa, eta_s = 1.5e5 Pa s, 1 nm noise), "
+                  "made at converged resolution independent of the fit (501 and 1001 nodes, "
+                  "extrapolated); the whole `fit-modulus` process with its defaults, numerical "
+                  "check included, against the plain numpy/scipy script that simulates the "
+                  f"same three runs once (`simulate_scipy.py`, N = 241, BDF); medians of "
+                  f"{fit['repeats']} interleaved repeats.", "",
+                  "| | s |", "|---|---|",
+                  f"| `fit-modulus` cold (empty cache) | {t['fit_modulus_cold_s']:.1f} |",
+                  f"| `fit-modulus` warm | {t['fit_modulus_warm_s']:.1f} |",
+                  f"| `fit-modulus --no-plots` warm | {t['fit_modulus_warm_no_plots_s']:.1f} |",
+                  f"| numpy/scipy simulation of the three runs | "
+                  f"{t['numpy_scipy_three_runs_s']:.2f} |", "",
+                  f"- warm / numpy-scipy = **{t['warm_over_scipy']:.1f}x** (target <= 10x).",
+                  f"- split of the fit (inside the process), cold: {split(cold)}; warm: "
+                  f"{split(warm)} (the numerical check is part of both fits' times); "
+                  f"{warm.get('evaluations')} evaluations, median "
+                  f"{warm.get('evaluation_median_s', 0):.2f} s.",
+                  f"- model {fit['model']} (likelihood-ratio p = "
+                  f"{fit['likelihood_ratio_p_value']:.2g}), grid N = {fit['grid_n']}: "
+                  f"E = {fit['E_Pa']:.6g} +- {fit['E_Pa_stderr']:.3g} Pa "
                   f"({fit['E_error_in_stderr']:+.2f} standard errors from the truth), eta_s = "
-                  f"{fit['eta_s_Pa_s']:.6g} Pa s +- {100 * fit['eta_s_rel_stderr']:.2f} % "
-                  f"({fit['eta_s_error_in_stderr']:+.2f}); {fit['reason']}", ""]
+                  f"{fit['eta_s_Pa_s']:.6g} +- {fit['eta_s_Pa_s_stderr']:.3g} Pa s "
+                  f"({fit['eta_s_error_in_stderr']:+.2f}); residual rms "
+                  f"{fit['residual_rms_nm']:.3f} nm against {fit['noise_model_free_nm']:.3f} nm "
+                  "estimated without the model.",
+                  f"- the numerical check corrected E by {shift['E_Pa']:+.4g} Pa "
+                  f"({shift['E_Pa'] / fit['E_Pa_stderr']:+.1f} standard errors) and eta_s by "
+                  f"{shift['eta_s_Pa_s']:+.4g} Pa s; the correction's estimated error: "
+                  f"{abs(fit['numerical_error']['E_Pa']):.2g} Pa and "
+                  f"{abs(fit['numerical_error']['eta_s_Pa_s']):.2g} Pa s.", ""]
 
     sw = _load("sweep")
     if sw:

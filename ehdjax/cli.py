@@ -130,6 +130,10 @@ def _parser() -> argparse.ArgumentParser:
                      help="replace an existing output folder (only once the new one is "
                           "complete)")
     swp.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+    from . import _response_cli  # numpy and argparse only
+
+    _response_cli.add_parser(sub)
     return parser
 
 
@@ -159,6 +163,10 @@ def main(argv=None) -> int:
     configure_for_cli("ehdjax")
     from ._output import OutputExistsError
 
+    if args.command == "response":  # reports its own errors (one line, exit 2)
+        from . import _response_cli
+
+        return _response_cli.run(args)
     try:
         if args.command == "simulate":
             return _simulate_command(args)

@@ -408,16 +408,19 @@ def _off_boundary(minimum: Minimum, layout: Layout) -> bool:
 def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
     """Corrections (nm) of the N-grid residuals at the optimum, and their error.
 
-    The spacing: Richardson from grids of 2N and 4N nodes (``richardson_correction``).
-    The domain: the residuals with r_max doubled, the nodes otherwise the same
-    (``wider``); measured, its effect falls about as 1/r_max, so what doubling leaves is
-    taken as large as what it changed. Both at 1/100 of the fit's tolerance, which adds
-    the time integration's error.
+    The spacing: Richardson from grids of 2N and 4N nodes at the fit's tolerance
+    (``richardson_correction``), so the time integration's error cancels between the
+    levels. The domain and the tolerance: the residuals on N nodes with r_max doubled
+    (``wider``, the nodes otherwise the same) at 1/100 of the fit's tolerance. Measured,
+    the domain's effect falls about as 1/r_max, so what doubling leaves is taken as large
+    as what it changed; the tolerance's (0.0005 nm at rtol 1e-6 on the paper scene) is
+    corrected in full.
     """
-    tight = ctx.settings.rtol / 100.0
     fine = []
-    for grid in (ctx.grid(2 * n - 1), ctx.grid(4 * n - 3), wider(ctx.grid(n))):
-        model = Model(ctx.experiment, layout, ctx.batch, fixed, grid, ctx.options(tight),
+    for grid, rtol in ((ctx.grid(2 * n - 1), ctx.settings.rtol),
+                       (ctx.grid(4 * n - 3), ctx.settings.rtol),
+                       (wider(ctx.grid(n)), ctx.settings.rtol / 100.0)):
+        model = Model(ctx.experiment, layout, ctx.batch, fixed, grid, ctx.options(rtol),
                       ctx.cache)
         ctx.models.append(model)
         loss, res = model.residuals(raw.theta)

@@ -58,9 +58,12 @@ def test_example_fit_is_a_result_with_its_numbers(example):
     assert run.stdout.startswith("model kelvin-voigt") and "eta_s" in run.stdout
     report = (tmp / "fit" / "report.md").read_text()
     assert "Numerical check" in report and "numerical shift" in report
-    # The compiled programs reach the persistent cache (none holds a host callback).
-    cached = {p.name.split("-")[0] for p in cache.iterdir()}
-    assert {"jit_evaluate", "jit_losses"} <= cached, cached
+    # The fit's programs are kept as exported artifacts (scan, both models' Jacobian and
+    # three refined residual programs each: at least 7), and their compiled forms reach
+    # the persistent cache (none holds a host callback, which would keep it out).
+    exported = list((cache / "programs").glob("*.jaxexport"))
+    assert len(exported) >= 7, exported
+    assert any(p.name.startswith("jit_call") for p in cache.iterdir())
 
 
 def test_output_identical_without_plots_but_the_pictures(example):
