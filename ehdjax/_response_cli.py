@@ -24,7 +24,6 @@ Wired into ``ehdjax`` by ``ehdjax/cli.py`` (``add_parser(sub)`` in its parser,
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -33,42 +32,8 @@ PLOT_FILE = "response.png"
 CSV_COLUMNS = ("f_Hz", "D_nm", "G_real_N_per_m", "G_imag_N_per_m")
 
 
-class _Usage(Exception):
-    """A user mistake: one line, exit 2."""
-
-
-def _positive_list(what: str, unit: str):
-    def parse(text: str) -> list[float]:
-        items = [item.strip() for item in text.split(",")]
-        if not text.strip() or any(not item for item in items):
-            raise argparse.ArgumentTypeError(
-                f"expected comma-separated {what} in {unit} such as 20,200, got {text!r}")
-        values = []
-        for item in items:
-            try:
-                value = float(item)
-            except ValueError:
-                raise argparse.ArgumentTypeError(
-                    f"{item!r} is not a number (expected {what} in {unit})") from None
-            if not (value > 0 and math.isfinite(value)):
-                raise argparse.ArgumentTypeError(
-                    f"{what} must be positive finite numbers ({unit}), got {item!r}")
-            if value in values:
-                raise argparse.ArgumentTypeError(f"{item} {unit} is listed twice")
-            values.append(value)
-        return values
-
-    return parse
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
-    return value
+from ._args import UsageError as _Usage
+from ._args import positive_list, positive_number
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -77,12 +42,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "response", help="dynamic response G*(omega, D) of the apparatus held at gaps D")
     p.add_argument("experiment", type=Path, help="experiment TOML file ([fluid], [sphere], "
                    "[film]; [spring] and [[run]] optional)")
-    p.add_argument("--young-modulus-Pa", type=_positive, required=True, dest="E")
-    p.add_argument("--solid-viscosity-Pa-s", type=_positive, default=None, dest="eta_s",
+    p.add_argument("--young-modulus-Pa", type=positive_number, required=True, dest="E")
+    p.add_argument("--solid-viscosity-Pa-s", type=positive_number, default=None, dest="eta_s",
                    help="Kelvin-Voigt solid viscosity (omit for an elastic film)")
-    p.add_argument("--frequency-Hz", type=_positive_list("frequencies", "Hz"), required=True,
+    p.add_argument("--frequency-Hz", type=positive_list("frequencies", "Hz", "20,200"), required=True,
                    dest="frequencies", metavar="F1,F2,...")
-    p.add_argument("--gaps-nm", type=_positive_list("gaps", "nm"), required=True,
+    p.add_argument("--gaps-nm", type=positive_list("gaps", "nm", "300,1000"), required=True,
                    dest="gaps", metavar="D1,D2,...",
                    help="mean undeformed central gaps in nm")
     p.add_argument("--out", type=Path, required=True, help="output folder")

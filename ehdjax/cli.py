@@ -40,42 +40,11 @@ import sys
 from pathlib import Path
 
 
-class UsageError(Exception):
-    """A user mistake on the command line: printed as one line, exit code 2."""
+from ._args import UsageError as UsageError
+from ._args import positive_list
+from ._args import positive_number as positive_number
 
-
-def positive_number(text: str) -> float:
-    """argparse type: a positive finite float, with a one-line message otherwise."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
-    return value
-
-
-def _velocity_list(text: str) -> list[float]:
-    """``50,100,200`` -> velocities in nm/s: positive, finite, distinct."""
-    items = [item.strip() for item in text.split(",")]
-    if not text.strip() or any(not item for item in items):
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated velocities in nm/s such as 50,100,200, got {text!r}")
-    values = []
-    for item in items:
-        try:
-            value = float(item)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{item!r} is not a number (expected velocities in nm/s such as "
-                "50,100,200)") from None
-        if not (value > 0 and value < float("inf")):
-            raise argparse.ArgumentTypeError(
-                f"velocities must be positive finite numbers (nm/s), got {item!r}")
-        if value in values:
-            raise argparse.ArgumentTypeError(f"velocity {item} nm/s is listed twice")
-        values.append(value)
-    return values
+_velocity_list = positive_list("velocities", "nm/s", "50,100,200")
 
 
 def _run_index(text: str) -> int:
