@@ -72,7 +72,7 @@ def main() -> int:
             h = h + 1e-9 * rng.standard_normal(h.size)
             write_profiles_csv(folder / f"{run.name}.csv", s.times[s.time_index], s.r_m, h,
                                overwrite=True)
-        settings = fitting.FitSettings(grid_n=GRID_N, fit_solid_viscosity=False)
+        settings = fitting.FitSettings(grid_n=GRID_N, model="elastic")
         out = {}
         for label, thickness in (("half-space", False), ("layer", True)):
             exp = fitting.load_experiment(write_experiment(folder, thickness))

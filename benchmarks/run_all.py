@@ -36,6 +36,7 @@ SCRIPTS = {
     "paper_figures": ("paper_figures.py", [], []),
     "thin_film": ("thin_film.py", [], ["--quick"]),
     "layer_fit_bias": ("layer_fit_bias.py", [], []),
+    "response": ("bench_response.py", [], []),
 }
 
 
@@ -196,6 +197,30 @@ def write_results_md() -> str:
                   f"{shift['eta_s_Pa_s']:+.4g} Pa s; the correction's estimated error: "
                   f"{abs(fit['numerical_error']['E_Pa']):.2g} Pa and "
                   f"{abs(fit['numerical_error']['eta_s_Pa_s']):.2g} Pa s.", ""]
+
+    resp = _load("response")
+    if resp:
+        m, first = resp["median_s"], resp["first_call_s"]
+        lines += ["## Dynamic response (`python benchmarks/bench_response.py`)", "",
+                  f"Measured {resp['date']} ({resp['machine']}, commit {resp['commit']}): "
+                  f"G*(D) at {resp['points']} (frequency, gap) points on the response grid "
+                  f"(N = {resp['grid_n_response']}), medians of {resp['repeats']} warm calls, "
+                  "beside the time-domain route it replaces (one oscillation solved to steady "
+                  f"state at one point, N = {resp['grid_n_time_domain']}).", "",
+                  "| route | warm s | first call s |", "|---|---|---|",
+                  f"| `ehdjax.response` (one eigen-decomposition, then O(N) per point) | "
+                  f"{m['spectral']:.4f} | {first['spectral']:.2f} |",
+                  f"| jitted `response_model` (inside a fit) | {m['model']:.5f} | "
+                  f"{first['model']:.2f} |",
+                  f"| `method=\"solve\"` (one complex LU per point) | {m['solve']:.2f} | "
+                  f"{first['solve']:.2f} |",
+                  f"| time domain, one point, 4 periods | {m['time_domain']:.3f} | "
+                  f"{first['time_domain']:.2f} |", "",
+                  f"- the routes agree: spectral against direct solves to "
+                  f"{resp['spectral_vs_solve_max_rel']:.1e}, the time domain against the "
+                  f"linear response to {resp['time_domain_vs_linear_rel']:.1e} of |G*|; "
+                  f"{resp['steps_per_period_periodic']:.0f} steps per period in the time "
+                  "domain once periodic.", ""]
 
     sw = _load("sweep")
     if sw:

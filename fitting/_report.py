@@ -29,23 +29,31 @@ def rigid_central_gap(experiment, run, initial_gap_m: float, times) -> np.ndarra
     return sol.y[0]
 
 
+def _figure(width: float, height: float, columns: int = 1):
+    """A matplotlib Figure and its axes, without pyplot (no GUI backend, no figure
+    registry) and with fixed margins instead of ``tight_layout``: cheaper to draw."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height))
+    fig.subplots_adjust(left=0.1 / columns ** 0.5, right=0.97, bottom=0.13, top=0.9,
+                        wspace=0.35)
+    return fig, [fig.add_subplot(1, columns, k + 1) for k in range(columns)]
+
+
 def write_plots(out: Path, experiment, result, predictions) -> None:
     """profiles.png, central_gap.png (with rigid Reynolds), residuals.png, loss.png."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
 
     names = list(predictions)
     n = len(names)
-    fig, axes = plt.subplots(1, n, figsize=(4.5 * n, 4), squeeze=False)
-    for ax, name in zip(axes[0], names):
+    fig, axes = _figure(4.5 * n, 4, n)
+    for ax, name in zip(axes, names):
         s, sol, model = predictions[name]
         picks = np.unique(np.linspace(0, s.times.size - 1, 6).astype(int))
         for k, i in enumerate(picks):
             sel = s.time_index == i
             order = np.argsort(s.r_m[sel])
-            color = plt.get_cmap("viridis")(k / max(1, len(picks) - 1))
+            color = colormaps["viridis"](k / max(1, len(picks) - 1))
             ax.plot(s.r_m[sel] * 1e6, s.h_m[sel] * 1e9, ".", ms=3, color=color)
             ax.plot(s.r_m[sel][order] * 1e6, model[sel][order] * 1e9, "-", color=color,
                     label=f"{s.times[i]:.3g} s")
@@ -53,12 +61,10 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
         ax.set_xlabel("r (um)")
         ax.set_ylabel("h (nm)")
         ax.legend(fontsize=7)
-    fig.tight_layout()
     fig.savefig(out / "profiles.png", dpi=110)
-    plt.close(fig)
 
     runs = {run.name: run for run in experiment.runs}
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    fig, (ax,) = _figure(6.5, 4.5)
     for k, name in enumerate(names):
         s, sol, model = predictions[name]
         run = runs[name]
@@ -72,12 +78,10 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
     ax.set_xlabel("t (s)")
     ax.set_ylabel("central gap (nm)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
     fig.savefig(out / "central_gap.png", dpi=110)
-    plt.close(fig)
 
-    fig, axes = plt.subplots(1, n, figsize=(4.5 * n, 4), squeeze=False)
-    for ax, name in zip(axes[0], names):
+    fig, axes = _figure(4.5 * n, 4, n)
+    for ax, name in zip(axes, names):
         s, sol, model = predictions[name]
         res = (model - s.h_m) * 1e9
         lim = max(1e-12, float(np.percentile(np.abs(res), 99)))
@@ -87,17 +91,13 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
         ax.set_title(f"{name}: residuals")
         ax.set_xlabel("t (s)")
         ax.set_ylabel("r (um)")
-    fig.tight_layout()
     fig.savefig(out / "residuals.png", dpi=110)
-    plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(5, 3.5))
+    fig, (ax,) = _figure(5, 3.5)
     ax.semilogy(np.arange(len(result.loss_history)), result.loss_history, "o-")
     ax.set_xlabel("iteration (headline fit, lowest loss so far)")
     ax.set_ylabel("sum of squared residuals (nm^2)")
-    fig.tight_layout()
     fig.savefig(out / "loss.png", dpi=110)
-    plt.close(fig)
 
 
 def write_report(result, payload, plots: bool = True) -> str:

@@ -165,6 +165,12 @@ def test_far_start_values_converge_to_the_truth():
     assert abs(_pull(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)) < 3
     assert abs(_pull(result.solid_viscosity_Pa_s, truth["eta_s_Pa_s"],
                      result.solid_viscosity_stderr_Pa_s)) < 3
+    clean, _ = _fit("paper_kv", 0.0, young_modulus_start=10 * 1.08e6,
+                    solid_viscosity_start=1.5e5 / 100)
+    assert clean.converged
+    assert abs(clean.young_modulus_Pa - truth["E_Pa"]) < 0.3 * result.young_modulus_stderr_Pa
+    assert abs(clean.solid_viscosity_Pa_s - truth["eta_s_Pa_s"]) < (
+        0.3 * result.solid_viscosity_stderr_Pa_s)
 
 
 def test_standard_errors_match_scatter_over_noise_seeds():
