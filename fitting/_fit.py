@@ -372,8 +372,8 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
                 raw.jacobian, raw.residuals, corr, raw.theta, lower, upper), lower, upper)
             if correction is not None and corr is correction[0]:
                 ctx.say("  (tau = 0: the elastic film's discretisation correction applies)")
-            ctx.say(f"  corrected for the discretisation (grids {n}, {2 * n - 1}, "
-                    f"{4 * n - 3}):")
+            ctx.say(f"  corrected for the discretisation (grids {n}, {_refined(n)}, "
+                    f"{_refined(_refined(n))}):")
             fixed_fit = _minimise(ctx, model, start, lower, upper, offset=corr)
             iterations += fixed_fit.iterations
         error = unc.gauss_newton_shift(fixed_fit.jacobian, fixed_fit.residuals, corr_error,
@@ -389,8 +389,8 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
                        (corr, corr_error), fixed_fit.theta - raw.theta, error, passed,
                        iterations)
         ratio = np.max(np.abs(error) / np.where(se > 0, se, np.inf))
-        finer = 2 * n - 1
-        if passed or 4 * finer - 3 > s.max_grid_n or not fixed_fit.converged:
+        finer = _refined(_refined(n))
+        if passed or _refined(_refined(finer)) > s.max_grid_n or not fixed_fit.converged:
             ctx.say(f"  numerical error {ratio:.2g} of a standard error "
                     f"({'within' if passed else 'ABOVE'} {s.numerical_tolerance:g})")
             return out
@@ -405,20 +405,27 @@ def _off_boundary(minimum: Minimum, layout: Layout) -> bool:
     return k is None or minimum.theta[k] > 0
 
 
+def _refined(n: int) -> int:
+    """The next grid of the numerical check: the spacing divided by about sqrt(2)."""
+    return 1 + round(math.sqrt(2.0) * (n - 1))
+
+
 def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
     """Corrections (nm) of the N-grid residuals at the optimum, and their error.
 
-    The spacing: Richardson from grids of 2N and 4N nodes at the fit's tolerance
-    (``richardson_correction``), so the time integration's error cancels between the
-    levels. The domain and the tolerance: the residuals on N nodes with r_max doubled
-    (``wider``, the nodes otherwise the same) at 1/100 of the fit's tolerance. Measured,
-    the domain's effect falls about as 1/r_max, so what doubling leaves is taken as large
-    as what it changed; the tolerance's (0.0005 nm at rtol 1e-6 on the paper scene) is
-    corrected in full.
+    The spacing: Richardson from two grids refined by about sqrt(2) each
+    (``richardson_correction``: N = 81 is checked on 114 and 161 nodes), at the fit's
+    tolerance, so the time integration's error cancels between the levels. The ratios
+    are those of the grids' uniform core spacings. The domain and the tolerance: the
+    residuals on N nodes with r_max doubled (``wider``, the nodes otherwise the same) at
+    1/100 of the fit's tolerance. Measured, the domain's effect falls about as 1/r_max,
+    so what doubling leaves is taken as large as what it changed; the tolerance's
+    (0.0005 nm at rtol 1e-6 on the paper scene) is corrected in full.
     """
+    levels = (n, _refined(n), _refined(_refined(n)))
     fine = []
-    for grid, rtol in ((ctx.grid(2 * n - 1), ctx.settings.rtol),
-                       (ctx.grid(4 * n - 3), ctx.settings.rtol),
+    for grid, rtol in ((ctx.grid(levels[1]), ctx.settings.rtol),
+                       (ctx.grid(levels[2]), ctx.settings.rtol),
                        (wider(ctx.grid(n)), ctx.settings.rtol / 100.0)):
         model = Model(ctx.experiment, layout, ctx.batch, fixed, grid, ctx.options(rtol),
                       ctx.cache)
@@ -427,7 +434,10 @@ def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
         if not math.isfinite(loss):
             return None, None
         fine.append(res)
-    c_spacing, error = unc.richardson_correction(raw.residuals, fine[0], fine[1])
+    spacing = [ctx.grid(k).r_core / ctx.grid(k).n_core for k in levels]
+    c_spacing, error = unc.richardson_correction(raw.residuals, fine[0], fine[1],
+                                                 spacing[0] / spacing[1],
+                                                 spacing[1] / spacing[2])
     c_domain = fine[2] - raw.residuals
     return c_spacing + c_domain, error + c_domain
 

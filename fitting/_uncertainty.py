@@ -189,14 +189,15 @@ def gauss_newton_shift(jac, res, correction, theta, lower, upper):
     return shift
 
 
-def richardson_correction(res_n, res_2n, res_4n):
-    """Corrections to the N-grid residuals toward the converged grid (nm).
+def richardson_correction(res_1, res_2, res_3, q1: float, q2: float):
+    """Corrections to the coarsest grid's residuals toward the converged grid (nm).
 
-    The scheme is second order in the spacing, and the refined grids halve it:
-    ``c_fine`` extrapolates from (2N, 4N), ``c_coarse`` from (N, 2N). Their difference
-    estimates the error of the coarse extrapolation, which bounds that of the fine one.
+    The scheme is second order in the spacing h; the three grids have spacings
+    h1 > h2 > h3 with ratios ``q1 = h1/h2`` and ``q2 = h2/h3``. ``c_fine`` extrapolates
+    from (h2, h3), ``c_coarse`` from (h1, h2). Their difference estimates the error of the
+    coarse extrapolation, which bounds that of the fine one. Returns
+    ``(c_fine, c_fine - c_coarse)``, both to be added to ``res_1``.
     """
-    d1, d2 = res_2n - res_n, res_4n - res_2n
-    c_coarse = (4.0 / 3.0) * d1
-    c_fine = d1 + (4.0 / 3.0) * d2
+    c_coarse = (res_2 - res_1) * q1**2 / (q1**2 - 1.0)
+    c_fine = (res_3 - res_1) + (res_3 - res_2) / (q2**2 - 1.0)
     return c_fine, c_fine - c_coarse

@@ -109,19 +109,21 @@ def test_profile_bound_of_a_linear_model():
     assert bound == pytest.approx(theta[1] + math.sqrt(2.7055) * se[1], rel=1e-6)
 
 
-def test_richardson_correction_of_a_second_order_sequence():
-    # r_N = r_inf + a h^2 + b h^3: either correction removes the h^2 term exactly; the
-    # coarse one leaves -b h^3 / 6, the fine one an eighth of that, and the error
-    # estimate (their difference, 7/48 b h^3) lies between: conservative for the fine.
+@pytest.mark.parametrize("q", [2.0, math.sqrt(2.0)])
+def test_richardson_correction_of_a_second_order_sequence(q):
+    # r(h) = r_inf + a h^2 + b h^3 on spacings h, h/q, h/q^2: either extrapolation
+    # removes the h^2 term exactly; what each leaves is known in closed form, and the
+    # error estimate (their difference) lies between the two: conservative for the fine.
     r_inf, a, b, h = 1.0, 0.4, 0.3, 0.1
-    r = [r_inf + a * x**2 + b * x**3 for x in (h, h / 2, h / 4)]
-    c_fine, err = unc.richardson_correction(np.array([r[0]]), np.array([r[1]]),
-                                            np.array([r[2]]))
-    true_c = r_inf - r[0]
-    coarse_error = abs(r[0] + (4 / 3) * (r[1] - r[0]) - r_inf)
-    fine_error = abs(r[0] + c_fine[0] - r_inf)
-    assert coarse_error == pytest.approx(b * h**3 / 6, rel=1e-9)
-    assert fine_error == pytest.approx(coarse_error / 8, rel=1e-9)
-    assert abs(err[0]) == pytest.approx(7 / 48 * b * h**3, rel=1e-9)
-    assert fine_error < abs(err[0]) < coarse_error
-    assert abs(c_fine[0] - true_c) == pytest.approx(fine_error, rel=1e-9)
+    hs = (h, h / q, h / q**2)
+    r = [np.array([r_inf + a * x**2 + b * x**3]) for x in hs]
+    c_fine, err = unc.richardson_correction(*r, q, q)
+
+    def left(h1, h2):  # what the (h1, h2) extrapolation leaves of b h^3
+        return b * (h2**3 - (h1**3 - h2**3) / ((h1 / h2) ** 2 - 1))
+
+    fine_error = float(r[0][0] + c_fine[0] - r_inf)
+    coarse_error = fine_error - float(err[0])
+    assert fine_error == pytest.approx(left(hs[1], hs[2]), rel=1e-9)
+    assert coarse_error == pytest.approx(left(hs[0], hs[1]), rel=1e-9)
+    assert abs(fine_error) < abs(err[0]) < abs(coarse_error)
