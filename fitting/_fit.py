@@ -406,15 +406,20 @@ def _off_boundary(minimum: Minimum, layout: Layout) -> bool:
 
 
 def _refined(n: int) -> int:
-    """The next grid of the numerical check: the spacing divided by about sqrt(2)."""
-    return 1 + round(math.sqrt(2.0) * (n - 1))
+    """The next grid of the numerical check: the spacing halved (the cells doubled).
+
+    Halving, not dividing by sqrt(2): the correction is only as good as the finest grid,
+    and on 18,483 points a finest grid of 161 nodes (81 checked on 114 and 161) left an
+    estimated error above 0.2 standard errors and sent the fit on to 161 nodes, 1.7x
+    slower in all than checking 81 on 161 and 321 (``benchmarks/bench_fit.py``)."""
+    return 2 * n - 1
 
 
 def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
     """Corrections (nm) of the N-grid residuals at the optimum, and their error.
 
-    The spacing: Richardson from two grids refined by about sqrt(2) each
-    (``richardson_correction``: N = 81 is checked on 114 and 161 nodes), at the fit's
+    The spacing: Richardson from two grids with the spacing halved each time
+    (``richardson_correction``: N = 81 is checked on 161 and 321 nodes), at the fit's
     tolerance, so the time integration's error cancels between the levels. The ratios
     are those of the grids' uniform core spacings. The domain and the tolerance: the
     residuals on N nodes with r_max doubled (``wider``, the nodes otherwise the same) at
