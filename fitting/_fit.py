@@ -134,11 +134,12 @@ class ModelFit:
     numerical_error: np.ndarray  # theta units: estimated error of that correction
     numerical_passed: bool | None  # None: not checked
     iterations: int = 0  # over every grid and correction
-
+    # The corrected loss estimated from another model's correction (see _settle_elastic).
+    estimated_loss: float | None = None
 
     @property
     def loss(self) -> float:
-        return self.minimum.loss
+        return self.minimum.loss if self.estimated_loss is None else self.estimated_loss
 
 
 @dataclasses.dataclass
@@ -254,12 +255,15 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     elastic_layout = Layout(settings.fit_young_modulus, False, "fixed_tau", free_runs,
                             len(runs))
     viscous = settings.model != "elastic"
+    elastic_fixed = (math.log(e_start), 0.0)
     if settings.solid_viscosity_fixed is None:  # a held eta_s has no elastic film to test
         say("elastic film:")
         with ctx.timed("elastic_fit"):
-            fits["elastic"] = _fit_checked(ctx, "elastic", elastic_layout,
-                                           (math.log(e_start), 0.0),
-                                           _start_theta(elastic_layout, e_start, None))
+            # With the viscous model to come, the elastic film's numerical check waits
+            # until the test between the two needs it (_settle_elastic).
+            fits["elastic"] = _fit_checked(ctx, "elastic", elastic_layout, elastic_fixed,
+                                           _start_theta(elastic_layout, e_start, None),
+                                           check=not viscous)
     if viscous:
         mode = "fixed_eta" if settings.solid_viscosity_fixed is not None else "free"
         kv_layout = Layout(settings.fit_young_modulus, True, mode, free_runs, len(runs))
@@ -278,6 +282,9 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
             fits["kelvin-voigt"] = _fit_viscous(ctx, kv_layout, (log_e0, x_fixed), theta0,
                                                 fits.get("elastic"), noise_free)
 
+    if viscous and "elastic" in fits:
+        with ctx.timed("elastic_fit"):
+            fits["elastic"] = _settle_elastic(ctx, fits, elastic_layout, elastic_fixed)
     lr = _likelihood_ratio(fits, ctx)
     if settings.model == "auto":
         headline = "kelvin-voigt" if lr.get("viscous_supported") else "elastic"
@@ -338,12 +345,13 @@ def _minimise(ctx: _Context, model: Model, theta, lower, upper, offset=None) -> 
 
 
 def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
-                 correction=None) -> ModelFit:
+                 correction=None, check: bool = True) -> ModelFit:
     """Fit on the first grid, then check and correct the discretisation; refine the grid
     while the correction's estimated error exceeds the tolerance.
 
     ``correction`` (nm) is a defect correction known in advance (the elastic film's, for
-    a Kelvin-Voigt fit that stays at tau = 0, where both models are the same function).
+    a Kelvin-Voigt fit that stays at tau = 0, where both models are the same function);
+    ``check=False`` stops after the uncorrected fit.
     """
     s = ctx.settings
     lower, upper = bounds(layout, ctx.runs)
@@ -354,7 +362,7 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
         model = ctx.model(layout, fixed, n)
         raw = _minimise(ctx, model, theta, lower, upper)
         iterations += raw.iterations
-        if not raw.converged or not s.numerical_check:
+        if not raw.converged or not s.numerical_check or not check:
             return ModelFit(name, layout, fixed, raw, n, lower, upper, model, None,
                             np.zeros_like(raw.theta), np.zeros_like(raw.theta), None,
                             iterations)
@@ -397,6 +405,39 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
         ctx.say(f"  numerical error {ratio:.2g} of a standard error: continuing on the "
                 f"finer grid N = {finer}")
         n, theta, correction = finer, fixed_fit.theta, None
+
+
+# p-value below which the viscous term counts as decisively supported: the elastic film's
+# corrected loss is then only estimated (from the Kelvin-Voigt fit's correction), since no
+# error in that estimate could change the verdict (statistic above 22 sigma^2).
+_DECISIVE_P = 1e-6
+
+
+def _settle_elastic(ctx: _Context, fits: dict, layout: Layout, fixed) -> ModelFit:
+    """The elastic fit, corrected for the discretisation as the model test needs it.
+
+    When the Kelvin-Voigt fit's correction, added to the elastic residuals (one
+    Gauss-Newton step), already leaves the viscous term decisively supported, the
+    elastic film is not the headline and its own check is skipped (its loss is the
+    estimate; its ``numerical_passed`` stays None). Otherwise it is checked and corrected
+    like any headline fit.
+    """
+    el, kv = fits["elastic"], fits["kelvin-voigt"]
+    if el.correction is not None or not ctx.settings.numerical_check:
+        return el
+    if kv.correction is not None and kv.layout.fit_tau:
+        m = el.minimum
+        shifted = m.residuals + kv.correction[0]
+        grad = m.jacobian.T @ shifted
+        step = np.linalg.lstsq(m.jacobian.T @ m.jacobian, grad, rcond=None)[0]
+        estimate = float(shifted @ shifted - grad @ step)
+        _, p = unc.likelihood_ratio(estimate, kv.loss, _sigma2(ctx, kv.minimum))
+        if p < _DECISIVE_P:
+            ctx.say(f"elastic film: viscous term decisively supported (p = {p:.2g} with the "
+                    "Kelvin-Voigt fit's correction): its own numerical check skipped")
+            return dataclasses.replace(el, estimated_loss=estimate)
+    ctx.say("elastic film: numerical check")
+    return _fit_checked(ctx, "elastic", layout, fixed, el.minimum.theta)
 
 
 def _off_boundary(minimum: Minimum, layout: Layout) -> bool:
@@ -658,7 +699,9 @@ def _fit_summary(ctx: _Context, mf: ModelFit) -> dict:
     m = mf.minimum
     log_e, tau, _ = mf.layout.unpack(m.theta, mf.fixed, mf.layout.n_runs)
     e = math.exp(float(log_e))
-    out = {"E_Pa": e, "chi2_nm2": m.loss, "residual_rms_nm": _rms(ctx, mf),
+    out = {"E_Pa": e, "chi2_nm2": mf.loss, "residual_rms_nm": _rms(ctx, mf),
+           "numerical_check_passed": mf.numerical_passed,
+           "chi2_from_other_models_correction": mf.estimated_loss is not None,
            "iterations": mf.iterations, "converged": m.converged, "grid_n": mf.grid_n}
     if mf.layout.viscoelastic:
         out["eta_s_Pa_s"] = float(tau) * e
