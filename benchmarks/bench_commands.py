@@ -5,7 +5,7 @@
 Each command runs as a fresh process (``subprocess``), timed from start to exit:
 
 - ``simulate_no_plots``: ``ehdjax simulate --no-plots`` of the bundled three-run
-  experiment (``fitting/example/experiment.toml``, 18,483 measured points, elastic film,
+  experiment (``fitting/example/experiment.toml``, 3,403 measured points, elastic film,
   E = 1.08 MPa);
 - ``simulate``: the same with its plots;
 - ``scipy``: ``benchmarks/simulate_scipy.py``, a plain numpy/scipy script that does the
@@ -224,7 +224,7 @@ def results_md_section(res, machine_line=None) -> list[str]:
     diff = res.get("max_h_difference_ehdjax_scipy_nm")
     if diff is not None:
         lines += ["", f"The ehdjax and numpy/scipy outputs differ by at most {diff:.2g} nm "
-                      "over all 18,483 points (the same grid, both at ~1e-3 nm "
+                      "at every measured point of the three runs (the same grid, both at ~1e-3 nm "
                       "time-integration error)."]
     lines.append("")
     return lines
