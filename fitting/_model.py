@@ -5,13 +5,16 @@ padded (R, P) array. Runs are padded to common shapes and solved one after the o
 ``lax.map`` inside one compiled function, so a fit compiles one program per (model,
 grid, tolerance), whatever its runs, and the persistent cache keeps it across processes.
 
-Three compiled forms share one per-run residual function:
-- ``jacobian_evaluator``: theta -> (loss, r, J), the Jacobian by forward mode (few
-  parameters, many residuals); each run is differentiated only along the material
-  parameters and its own h00 offset, so R runs cost 3 tangents each, not 2 + R.
-- ``residual_evaluator``: theta -> (loss, r), no derivatives (the refined-grid check).
-- ``loss_batch``: (K, n_theta) thetas -> (K,) losses in one call (start scans).
-A failed solve anywhere makes the loss +inf (and zeroes r and J), never NaN.
+Three programs share one per-run residual function (``Model.jacobian``, ``.residuals``,
+``.losses``):
+- theta -> (loss, r, J), the Jacobian by forward mode (few parameters, many residuals);
+  each run is differentiated only along the material parameters and its own h00 offset,
+  so R runs cost 3 tangents each, not 2 + R;
+- theta -> (loss, r), no derivatives (the numerical check's refined grids);
+- (K, n_theta) thetas -> (K,) losses in one call (the start scans).
+Each is kept on disk as a ``jax.export`` artifact (``ehdjax._exported``) when a cache
+folder is given. A failed solve anywhere makes the loss +inf (and zeroes r and J), never
+NaN.
 """
 
 from __future__ import annotations
