@@ -35,7 +35,7 @@ from ehdjax._layout import run_sampling as sampling_for
 
 from . import _uncertainty as unc
 from ._model import Batch, Model, Tolerance, fit_grid, make_batch, wider
-from ._optimizer import Minimum, gauss_newton_step, minimise, standard_errors
+from ._optimizer import Minimum, gauss_newton_step, minimise, standard_errors, with_offset
 from ._parameters import Layout, bounds, time_scale, trust_radius
 
 # Relative standard error beyond which a parameter is reported as not identifiable.
@@ -583,8 +583,7 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict, noise_estimat
     ident = {}
     warnings_ = []
     if ie is not None and not (math.isfinite(e_se) and e_se < _IDENTIFIABLE_REL_ERR * e):
-        bound = unc.profile_bound(mf.model.jacobian if mf.correction is None else
-                                  _corrected(mf), m.theta, m.loss,
+        bound = unc.profile_bound(_corrected(mf), m.theta, m.loss,
                                   unc.CHI2_ONE_SIDED_95 * sigma2, ie, -1.0, math.log(2.0),
                                   mf.lower, mf.upper)
         ident["E"] = {"identifiable": False, "lower_bound_95_Pa": math.exp(bound),
@@ -658,17 +657,11 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict, noise_estimat
 
 
 def _corrected(mf: ModelFit):
-    """The fit's Jacobian evaluator with its defect correction added to the residuals."""
-    corr = mf.correction[0]
-
-    def evaluate(theta):
-        loss, res, jac = mf.model.jacobian(theta)
-        if not math.isfinite(loss):
-            return loss, res, jac
-        res = res + corr
-        return float(res @ res), res, jac
-
-    return evaluate
+    """The fit's Jacobian evaluator, with its defect correction (if any) added to the
+    residuals: the function whose minimum the fit reports."""
+    if mf.correction is None:
+        return mf.model.jacobian
+    return with_offset(mf.model.jacobian, mf.correction[0])
 
 
 def _viscosity_upper_bound(ctx: _Context, fits: dict, headline: str, sigma2: float):
@@ -684,7 +677,7 @@ def _viscosity_upper_bound(ctx: _Context, fits: dict, headline: str, sigma2: flo
     m = kv.minimum
     if headline != "elastic" and m.theta[it] > 0:  # a supported tau has its error bar
         return None
-    evaluate = kv.model.jacobian if kv.correction is None else _corrected(kv)
+    evaluate = _corrected(kv)
     _, free = gauss_newton_step(m.jacobian, m.residuals, kv.lower, kv.upper, m.theta)
     free_all = np.ones_like(free)
     se_tau = standard_errors(m.jacobian, sigma2, free_all)[it]

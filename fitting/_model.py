@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ehdjax as ej
+from ehdjax._experiment import ExperimentError
 from ehdjax._layout import experiment_grid as grid_for
 from ehdjax._layout import run_sampling as sampling_for
 from ehdjax._sampling import gap_at_points
@@ -106,20 +107,24 @@ class Batch(NamedTuple):
     mask: jax.Array  # (R, P) 1 for real points, 0 for padding
 
 
-def _bucket(n: int) -> int:
-    """The next power of two: shapes, and so compiled programs, repeat across data sets."""
-    return 1 << max(0, int(n - 1).bit_length())
-
-
 def make_batch(runs) -> Batch:
-    """Pad the runs' save times and points to common lengths (padding is masked)."""
-    samplings = [sampling_for(run, 1.0) for run in runs]
-    n_t = _bucket(max(s.times.size for s in samplings))
-    n_p = _bucket(max(s.r_m.size for s in samplings))
+    """Pad the runs' save times and points to common lengths (padding is masked).
 
-    def pad_times(t):
-        extra = t[-1] + 1e-3 * np.arange(1, n_t - t.size + 1)
-        return np.concatenate([t, extra])
+    Save times are padded as the commands pad theirs (``ehdjax._batch``: bucketed to a
+    power of two, extra times inside the run's span), so that shapes, and with them the
+    compiled programs, repeat across data sets.
+    """
+    from ehdjax._batch import bucket_length, pad_times
+
+    samplings = [sampling_for(run, 1.0) for run in runs]
+    n_t = bucket_length(max(s.times.size for s in samplings))
+    n_p = bucket_length(max(s.r_m.size for s in samplings))
+    padded = []
+    for run, s in zip(runs, samplings):
+        if not s.times[-1] > 0:
+            raise ExperimentError(f"{run.profiles_path}: every profile is at t = 0; a fit "
+                                  "needs profiles after the motor started")
+        padded.append(pad_times(s.times, n_t))
 
     def pad(x, fill=0.0):
         return np.concatenate([x, np.full(n_p - x.size, fill, dtype=x.dtype)])
@@ -129,8 +134,9 @@ def make_batch(runs) -> Batch:
         h00=jnp.asarray([run.initial_gap_m for run in runs]),
         t_stop=jnp.asarray([_NO_STOP_S if run.motor_stop_s is None else run.motor_stop_s
                             for run in runs]),
-        times=jnp.asarray(np.stack([pad_times(s.times) for s in samplings])),
-        time_index=jnp.asarray(np.stack([pad(s.time_index, 0) for s in samplings])),
+        times=jnp.asarray(np.stack([t for t, _ in padded])),
+        time_index=jnp.asarray(np.stack([pad(keep[s.time_index], 0)
+                                         for s, (_, keep) in zip(samplings, padded)])),
         r=jnp.asarray(np.stack([pad(s.r_m) for s in samplings])),
         h=jnp.asarray(np.stack([pad(s.h_m) for s in samplings])),
         mask=jnp.asarray(np.stack([pad(np.ones(s.r_m.size)) for s in samplings])),

@@ -99,6 +99,20 @@ class Minimum:
     history: list
 
 
+def with_offset(evaluate, offset):
+    """``evaluate`` with the fixed vector ``offset`` (R*P,) added to every residual vector
+    (a defect correction); a failed evaluation stays failed."""
+
+    def evaluated(theta):
+        loss, res, jac = evaluate(theta)
+        if not math.isfinite(loss):
+            return loss, res, jac
+        res = res + offset
+        return float(res @ res), res, jac
+
+    return evaluated
+
+
 def gauss_newton_step(jac, res, lower, upper, theta):
     """The undamped bounded Gauss-Newton step and the free set (numpy)."""
     grad = jac.T @ res
@@ -135,12 +149,7 @@ def minimise(evaluate, theta, lower, upper, trust_radius, *, dof: int, step_tole
     vector (a fixed defect correction); ``noise_nm``, when known, sets the standard errors
     of that test (else the residuals do).
     """
-    def evaluated(th):
-        loss, res, jac = evaluate(th)
-        if offset is not None and math.isfinite(loss):
-            res = res + offset
-            loss = float(res @ res)
-        return loss, res, jac
+    evaluated = evaluate if offset is None else with_offset(evaluate, offset)
 
     theta = np.clip(np.asarray(theta, dtype=float), lower, upper)
     optimizer = bounded_levenberg_marquardt(lower, upper, trust_radius)
