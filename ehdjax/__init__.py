@@ -31,8 +31,8 @@ _EXPORTS = {
     "ResponseModel": "_response", "ResponseResult": "_response", "response": "_response",
     "response_model": "_response",
     "Scales": "_scales",
-    "Drive": "_scene", "Fluid": "_scene", "Scene": "_scene", "SceneError": "_scene",
-    "Sphere": "_scene", "paper_scene": "_scene",
+    "Drive": "_scene", "Fluid": "_scene", "Schedule": "_scene", "Scene": "_scene",
+    "SceneError": "_scene", "Sphere": "_scene", "paper_scene": "_scene",
     "SweepResult": "_sweep", "sweep": "_sweep", "sweep_grid": "_sweep",
     "AbstractElastic": "_solids", "AbstractSolid": "_solids", "HalfSpace": "_solids",
     "KelvinVoigt": "_solids", "Rigid": "_solids",
@@ -65,7 +65,8 @@ if TYPE_CHECKING:  # static analysers see the names as plain imports
     from ._response import (ResponseModel, ResponseResult, response,  # noqa: F401
                             response_model)
     from ._scales import Scales  # noqa: F401
-    from ._scene import Drive, Fluid, Scene, SceneError, Sphere, paper_scene  # noqa: F401
+    from ._scene import (Drive, Fluid, Schedule, Scene, SceneError,  # noqa: F401
+                         Sphere, paper_scene)
     from ._solids import (AbstractElastic, AbstractSolid, HalfSpace,  # noqa: F401
                           KelvinVoigt, Rigid)
     from ._sweep import SweepResult, sweep, sweep_grid  # noqa: F401

@@ -1,27 +1,21 @@
 """Every run of an experiment in one compiled program, kept on disk between processes.
 
 ``ehdjax simulate`` solves all runs of an experiment with one program: each run's
-parameters are one row of a (runs, K) array, its save times one row of a (runs, B)
-array, and ``jax.lax.map`` solves the rows one after another. The save times of every
-run are padded to a common bucketed length B (the next power of two, at least 8) by
-extra times halfway along the widest gaps, which change nothing (saves come from the
-integrator's continuous extension and never force a step end) and are dropped again.
-A run that never stops its motor gets a stop after its end (twice its duration), which
-is the same motion, so that all runs have one pytree structure. So an experiment of
-any number of runs with up to B save times each is one program, and the same program
-serves every later call with the same apparatus structure, grid and bucket.
+parameters are one row of a (runs, K) array, its motor program one (2, S) slice of a
+(runs, 2, S) array of segment durations and velocities, its save times one row of a
+(runs, B) array, and ``jax.lax.map`` solves the rows one after another. The save times
+of every run are padded to a common bucketed length B (the next power of two, at least
+8) by extra times halfway along the widest gaps, which change nothing (saves come from
+the integrator's continuous extension and never force a step end) and are dropped
+again. Every motor is a schedule (an approach, with its stop, is one segment), padded to
+S segments (a power of two) by holds that end after the run. So an experiment of any
+number of runs with up to B save times each is one program, and the same program serves
+every later call with the same apparatus structure, grid and buckets.
 
-Why a second cache beside JAX's persistent compilation cache: that cache is looked up
-by the lowered program, so every process still traces and lowers the whole solver
-(diffrax, lineax, equinox: about 1.3 s here) before it can find the compiled one, and
-imports them (0.4 s). This module stores the traced program as a ``jax.export``
-artifact (StableHLO, a documented, versioned serialisation) in
-``EHDJAX_CACHE_DIR/programs/``, keyed by everything it depends on: ehdjax's source, the
-versions of jax, jaxlib, equinox, diffrax, lineax and optimistix, the backend, the
-film model, the grid, the solver options and the array shapes. A later process
-deserialises it and compiles it, which the persistent compilation cache answers, so it
-never imports the solver at all. Any failure to read or write the artifact falls back
-to tracing, never to a wrong result.
+The program is kept on disk as a ``jax.export`` artifact (``ehdjax._exported``), keyed
+by everything it depends on: a later process deserialises it and never imports the
+solver at all. Any failure to read or write it falls back to tracing, never to a wrong
+result.
 """
 
 from __future__ import annotations
@@ -34,7 +28,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ._exported import read_exported, source_digest, versions, write_atomically
+from ._exported import source_digest
 from ._status import status_message
 
 # Output fields of the program, in order (a subset of ``Solution``'s, all arrays).
@@ -126,49 +120,68 @@ def pad_times(times: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(points), np.flatnonzero(original)
 
 
-def run_parameters(viscosity, radius, stiffness, velocity, initial_gap, motor_stop, t_end,
-                   young_modulus, poisson_ratio, thickness=None, solid_viscosity=None):
-    """One run's parameter row (SI units), in the order ``_scene_of`` reads it."""
-    stop = 2.0 * t_end if motor_stop is None else motor_stop  # after the end: same motion
-    row = [viscosity, radius, stiffness, velocity, initial_gap, stop, young_modulus,
-           poisson_ratio]
+def run_parameters(viscosity, radius, stiffness, segments, initial_gap, young_modulus,
+                   poisson_ratio, thickness=None, solid_viscosity=None):
+    """One run's parameters (SI units): ``(row, segments)``, the row in the order
+    ``_scene_of`` reads it and ``segments`` the motor program (durations s, velocities
+    m/s; ``Run.segments``)."""
+    row = [viscosity, radius, stiffness, initial_gap, young_modulus, poisson_ratio]
     if thickness is not None:
         row.append(thickness)
     if solid_viscosity is not None:
         row.append(solid_viscosity)
-    return row
+    durations, velocities = (np.asarray(x, dtype=np.float64).reshape(-1) for x in segments)
+    return row, (durations, velocities)
 
 
-def _scene_of(film: FilmSpec, row):
+def segment_length(count: int) -> int:
+    """Padded number of schedule segments: the next power of two."""
+    return 1 << max(0, int(count) - 1).bit_length()
+
+
+def pad_segments(segments, length: int, t_end: float) -> np.ndarray:
+    """(2, length): durations then velocities, padded with holds that end long after
+    ``t_end`` (s), which change nothing (the motor holds after its program anyway, and a
+    segment end past the run's end is no step end)."""
+    durations, velocities = segments
+    extra = length - durations.size
+    hold = 2.0 * max(float(t_end), float(np.sum(durations))) + 1.0
+    return np.stack([np.concatenate([durations, np.full(extra, hold)]),
+                     np.concatenate([velocities, np.zeros(extra)])])
+
+
+def _scene_of(film: FilmSpec, row, schedule):
     from ._layer import BondedLayer
-    from ._scene import Drive, Fluid, Scene, Sphere
+    from ._scene import Drive, Fluid, Scene, Schedule, Sphere
     from ._solids import HalfSpace, KelvinVoigt
 
-    elastic = (BondedLayer(row[6], row[7], row[8]) if film.layer
-               else HalfSpace(row[6], row[7]))
+    elastic = (BondedLayer(row[4], row[5], row[6]) if film.layer
+               else HalfSpace(row[4], row[5]))
     solid = KelvinVoigt(elastic, row[-1]) if film.kelvin_voigt else elastic
-    return Scene(Fluid(row[0]), Sphere(row[1]), Drive(row[2], row[3], row[4], row[5]),
-                 solid)
+    drive = Drive(row[2], initial_gap=row[3], schedule=Schedule(schedule[0], schedule[1]))
+    return Scene(Fluid(row[0]), Sphere(row[1]), drive, solid)
 
 
 def _program(film: FilmSpec, grid, options):
-    """The traced function: parameters (R, K), times (R, B) and the grid's half-space
-    influence matrix (N, N_free) -> the runs' fields. The matrix is an argument, not a
-    constant baked into the program (``_kernel.matrix_operand``)."""
+    """The traced function: parameters (R, K), schedules (R, 2, S), times (R, B) and
+    the grid's half-space influence matrix (N, N_free) -> the runs' fields. The matrix is
+    an argument, not a constant baked into the program (``_kernel.matrix_operand``)."""
     import jax
 
-    from ._integrate import _simulate
+    from ._integrate import SolverOptions, _simulate
     from ._kernel import matrix_operand
 
-    def run_all(params, ts, matrix):
+    options = SolverOptions() if options is None else options
+
+    def run_all(params, schedules, ts, matrix):
         def one(args):
-            row, t = args
+            row, schedule, t = args
             # _simulate.__wrapped__: traced inline, so the operand is this trace's argument
-            sol = _simulate.__wrapped__(_scene_of(film, row), t, grid, options)
+            sol = _simulate.__wrapped__(_scene_of(film, row, schedule), t, grid, options)
             return tuple(getattr(sol, name) for name in _FIELDS)
 
         with matrix_operand(grid, matrix):
-            return jax.lax.map(one, (params, ts))
+            return jax.lax.map(one, (params, schedules, ts))
 
     return run_all
 
@@ -196,11 +209,16 @@ def simulate_runs(film: FilmSpec, rows: Sequence[Sequence[float]],
     require_x64()
     length = bucket_length(max(len(t) for t in times))
     padded = [pad_times(t, length) for t in times]
-    params = jnp.asarray(np.asarray(rows, dtype=np.float64))
+    n_seg = segment_length(max(seg[0].size for _, seg in rows))
+    params = jnp.asarray(np.asarray([row for row, _ in rows], dtype=np.float64))
+    schedules = jnp.asarray(np.stack([pad_segments(seg, n_seg, t[-1])
+                                      for (_, seg), t in zip(rows, times)]))
     ts = jnp.asarray(np.stack([p for p, _ in padded]))
     matrix = jnp.asarray(_matrix(grid, cache))
-    call = _compiled_call(film, grid, options, params, ts, matrix, cache)
-    out = [np.asarray(x) for x in call(params, ts, matrix)]
+    args = (params, schedules, ts, matrix)
+    with _callback_free():
+        call = _compiled_call(film, grid, options, args, cache)
+        out = [np.asarray(x) for x in call(*args)]
     results = []
     for i, (_, keep) in enumerate(padded):
         fields = dict(zip(_FIELDS, (x[i] for x in out)))
@@ -239,42 +257,27 @@ def _matrix(grid, cache) -> np.ndarray:
     return matrix
 
 
-def _compiled_call(film, grid, options, params, ts, matrix, cache):
-    """``fn(params, ts, matrix)``: from the exported program on disk when there is one."""
-    import jax
-    from jax import export  # noqa: F401  (jax.export below)
+def _compiled_call(film, grid, options, args, cache):
+    """``fn(params, schedules, ts, matrix)``: from the exported program on disk when
+    there is one (``_exported.exported_jit``). Trace and call it inside
+    ``_callback_free()``."""
+    from ._exported import exported_jit
 
-    path = None if cache is None else Path(cache) / "programs" / (
-        _key(film, grid, options, params.shape, ts.shape) + ".jaxexport")
-    exported = read_exported(path)
-    if exported is None:
-        from ._integrate import _checks_without_callbacks
-
-        from ._integrate import SolverOptions
-
-        with _checks_without_callbacks():
-            fn = jax.jit(_program(film, grid, SolverOptions() if options is None else options))
-            if path is None:
-                return fn
-            try:
-                exported = jax.export.export(fn)(params, ts, matrix)
-                write_atomically(path, exported.serialize())
-            except Exception:  # e.g. flatbuffers missing: trace-only, still correct
-                return fn
-    return jax.jit(exported.call)
+    key = (_FORMAT, repr(film), repr(grid), "default" if options is None else repr(options))
+    return exported_jit(lambda: _program(film, grid, options), args, key, cache)
 
 
-def _key(film, grid, options, params_shape, ts_shape) -> str:
-    """Hash of everything the traced program depends on."""
-    import jax
+def _callback_free():
+    """equinox's checks in their callback-free form while the program is traced (see
+    ``_integrate._checks_without_callbacks``). The commands set ``EQX_ON_ERROR=nan``
+    before equinox loads, which already is that form: then nothing needs importing."""
+    import contextlib
 
-    h = hashlib.sha256()
-    for part in (_FORMAT, _source_digest(), versions(), jax.default_backend(),
-                 repr(film), repr(grid), "default" if options is None else repr(options), repr(tuple(params_shape)),
-                 repr(tuple(ts_shape)), os.environ.get("EQX_ON_ERROR", "")):
-        h.update(str(part).encode())
-        h.update(b"\0")
-    return h.hexdigest()[:32]
+    if os.environ.get("EQX_ON_ERROR") == "nan":
+        return contextlib.nullcontext()
+    from ._integrate import _checks_without_callbacks
+
+    return _checks_without_callbacks()
 
 
 def _source_digest() -> str:

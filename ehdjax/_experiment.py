@@ -19,7 +19,7 @@ import math
 import os
 import sys
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -39,10 +39,20 @@ __all__ = [
     "estimate_initial_gap",
     "write_profiles_csv",
     "PROFILE_COLUMNS",
+    "FORCE_COLUMNS",
 ]
 
 #: Header of a profiles CSV: time (s), radial position (um), film thickness (nm).
 PROFILE_COLUMNS = ("t_s", "r_um", "h_nm")
+#: Header of a force CSV: time (s), force on the sphere (N, repulsive positive).
+FORCE_COLUMNS = ("t_s", "F_N")
+#: Header of a measured-drive CSV: time (s), motor travel toward the film (nm).
+DRIVE_COLUMNS = ("t_s", "travel_nm")
+#: Header of a dynamic-response CSV: frequency (Hz), mean gap (nm), G' and G'' (N/m).
+RESPONSE_COLUMNS = ("f_Hz", "D_nm", "G_real_N_per_m", "G_imag_N_per_m")
+# Without afm_max_force_N, an AFM curve is fitted up to this fraction of its largest
+# force: the hydrodynamic approach, before contact mechanics take over.
+_AFM_DEFAULT_FORCE_FRACTION = 0.25
 
 # Points whose time stamps differ by less than this belong to the same frame.
 _SAME_FRAME_S = 1e-9
@@ -55,7 +65,9 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "sphere": ("radius_m",),
     "spring": ("stiffness_N_per_m",),
     "film": ("poisson_ratio", "thickness_um"),
-    "run": ("velocity_nm_per_s", "profiles", "initial_gap_nm", "motor_stop_s", "duration_s"),
+    "run": ("velocity_nm_per_s", "profiles", "initial_gap_nm", "motor_stop_s", "duration_s",
+            "schedule", "force", "drive", "afm", "afm_segment", "afm_index",
+            "afm_max_force_N", "afm_force_offset_N", "response"),
 }
 _HOME_TABLE = {key: table for table, keys in _TABLE_KEYS.items() for key in keys}
 _REQUIRED_KEYS = {"fluid": "viscosity_Pa_s", "sphere": "radius_m",
@@ -72,12 +84,18 @@ class ExperimentWarning(UserWarning):
 
 @dataclass(frozen=True, eq=False)
 class Run:
-    """One measured (or to-be-simulated) approach, in SI units.
+    """One measured (or to-be-simulated) run, in SI units.
 
-    ``t_s`` (s), ``r_m`` (m) and ``h_m`` (m) are the measured points in file order, one
-    entry per CSV row, read-only; they are empty (shape ``(0,)``) for a run without a
-    profiles file. ``initial_gap_m`` is the undeformed central gap at rest (m), given
-    (``initial_gap_given``) or estimated from the earliest profile.
+    ``t_s`` (s), ``r_m`` (m) and ``h_m`` (m) are the measured profile points in file
+    order, one entry per CSV row, read-only; empty (shape ``(0,)``) for a run without a
+    profiles file. ``force_t_s`` (s) and ``force_N`` (N, repulsive positive) are the
+    measured force, likewise. ``initial_gap_m`` is the undeformed central gap at rest (m),
+    given (``initial_gap_given``) or estimated from the earliest profile.
+
+    The motor: ``velocity_m_per_s`` with an optional ``motor_stop_s``, or a
+    ``schedule`` of (duration s, velocity m/s) segments; then ``velocity_m_per_s`` is the
+    schedule's largest |velocity| (the solver's scale) and ``segments`` is the one form
+    every consumer reads.
     """
 
     index: int
@@ -91,20 +109,70 @@ class Run:
     motor_stop_s: float | None
     duration_s: float | None
     profiles_path: Path | None
+    schedule: tuple[tuple[float, float], ...] | None = None
+    force_t_s: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
+    force_N: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
+    force_path: Path | None = None
+    # A measured drive (``drive`` CSV or an AFM file's height) reduced to ``schedule``:
+    # its source and the largest distance (m) of a recorded sample from the schedule.
+    drive_path: Path | None = None
+    drive_deviation_m: float | None = None
+    # A measured dynamic response G*(f, D) (``response`` CSV): frequencies (Hz), mean
+    # gaps (m) and G* = G' + i G'' (N/m), shape (K,) each. Such a run has no drive.
+    response_f_Hz: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
+    response_D_m: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
+    response_G: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=complex))
+    response_path: Path | None = None
 
     @property
     def has_profiles(self) -> bool:
-        """Whether the run has measured points to compare against."""
+        """Whether the run has measured profile points to compare against."""
         return self.t_s.size > 0
 
     @property
+    def has_force(self) -> bool:
+        """Whether the run has a measured force curve to compare against."""
+        return self.force_t_s.size > 0
+
+    @property
+    def has_response(self) -> bool:
+        """Whether the run is a measured dynamic response G*(f, D) (no time domain)."""
+        return self.response_f_Hz.size > 0
+
+    @property
+    def has_data(self) -> bool:
+        """Whether the run has time-domain data (profiles or force) to fit."""
+        return self.has_profiles or self.has_force
+
+    @property
     def t_end_s(self) -> float:
-        """End of the run (s): ``duration_s`` if given, else the last measured time."""
+        """End of the run (s): ``duration_s`` or the schedule's total if given, else the
+        last measured time."""
         if self.duration_s is not None:
             return float(self.duration_s)
-        if self.t_s.size == 0:
-            raise ValueError(f"run {self.name!r} has neither duration_s nor profiles")
-        return float(np.max(self.t_s))
+        if self.schedule is not None:
+            return float(sum(d for d, _ in self.schedule))
+        if not self.has_data:
+            raise ValueError(f"run {self.name!r} has neither duration_s nor data")
+        return float(max(np.max(self.t_s, initial=0.0), np.max(self.force_t_s, initial=0.0)))
+
+    @property
+    def segments(self) -> tuple[np.ndarray, np.ndarray]:
+        """The motor program as (durations s, velocities m/s), shape (S,) each, after
+        which the motor holds: the schedule, or one approach segment (to the motor stop,
+        or to the end of the run)."""
+        if self.schedule is not None:
+            arr = np.asarray(self.schedule, dtype=np.float64)
+            return arr[:, 0].copy(), arr[:, 1].copy()
+        end = self.t_end_s if self.motor_stop_s is None else self.motor_stop_s
+        return np.asarray([float(end)]), np.asarray([self.velocity_m_per_s])
+
+    @property
+    def max_approach_m(self) -> float:
+        """The motor's largest approach travel from its start (m; 0 if it only retracts)."""
+        durations, velocities = self.segments
+        travel = np.cumsum(durations * velocities)
+        return float(max(0.0, np.max(travel)))
 
 
 @dataclass(frozen=True)
@@ -172,7 +240,8 @@ def load_experiment(path: str | os.PathLike[str], *, require_runs: bool = True) 
                   "instead of metres?")
 
     tables = _run_tables(doc, where) if require_runs or doc.get("run") else []
-    runs = tuple(_parse_run(table, i, path, radius) for i, table in enumerate(tables, 1))
+    runs = tuple(_parse_run(table, i, path, radius, viscosity, stiffness)
+                 for i, table in enumerate(tables, 1))
     _warn_duplicate_names(runs, where)
     return Experiment(
         path=path,
@@ -343,37 +412,70 @@ def _run_tables(doc: Mapping[str, Any], where: str) -> list[dict[str, Any]]:
     return runs
 
 
-def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float) -> Run:
-    """One ``[[run]]`` table, with its profiles read and converted to SI."""
+def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float,
+               viscosity: float = 0.0, stiffness: float | None = None) -> Run:
+    """One ``[[run]]`` table, with its profiles and force read and converted to SI."""
     where = f"{toml_path}: [[run]] #{index}"
     _warn_unknown(table, _TABLE_KEYS["run"], str(toml_path), f"[[run]] #{index}")
     key_path = f"{where}: "
-    velocity = _number(table, "velocity_nm_per_s", key_path, required=True, positive=True)
+    if "response" in table:
+        return _parse_response_run(table, index, toml_path)
+    if "afm" in table:
+        return _parse_afm_run(table, index, toml_path, radius_m, viscosity, stiffness)
+    schedule = _schedule(table, key_path)
+    drive_path = _data_path(table, "drive", where, toml_path)
+    deviation = None
+    if drive_path is not None:
+        if schedule is not None or any(k in table for k in ("velocity_nm_per_s",
+                                                             "motor_stop_s", "duration_s")):
+            raise ExperimentError(f"{where}: drive (a measured motor trajectory) replaces "
+                                  "schedule, velocity_nm_per_s, motor_stop_s and duration_s: "
+                                  "give it alone")
+        schedule, deviation = _measured_drive(drive_path)
+    if schedule is None:
+        velocity = _number(table, "velocity_nm_per_s", key_path, required=True,
+                           positive=True) / 1e9
+        motor_stop = _number(table, "motor_stop_s", key_path, positive=True)
+        duration = _number(table, "duration_s", key_path, positive=True)
+    else:
+        velocity = max(abs(v) for _, v in schedule)
+        motor_stop = duration = None
     gap_nm = _number(table, "initial_gap_nm", key_path, positive=True)
-    motor_stop = _number(table, "motor_stop_s", key_path, positive=True)
-    duration = _number(table, "duration_s", key_path, positive=True)
-    profiles_path = _profiles_path(table, where, toml_path)
+    profiles_path = _data_path(table, "profiles", where, toml_path)
+    force_path = _data_path(table, "force", where, toml_path)
     _warn_outside(gap_nm, 1.0, 1e6, f"{where}: initial_gap_nm",
                   "is it in metres or micrometres instead of nanometres?")
+    end = duration if schedule is None else sum(d for d, _ in schedule)
 
-    if profiles_path is None:
-        _check_simulable(duration, gap_nm, where)
-        t_s = r_m = h_m = _frozen(np.zeros(0))
-        name = f"run{index}"
-    else:
+    t_s = r_m = h_m = _frozen(np.zeros(0))
+    force_t = force_n = _frozen(np.zeros(0))
+    if profiles_path is None and force_path is None:
+        _check_simulable(end, gap_nm, where)
+    if profiles_path is not None:
         t_s, r_m, h_m = _read_profiles(profiles_path, radius_m)
-        name = profiles_path.stem
-        _check_duration_covers(duration, t_s, where)
+        _check_duration_covers(end, t_s, where, "profiles")
+    if force_path is not None:
+        force_t, force_n = _read_force(force_path)
+        _check_duration_covers(end, force_t, where, "force")
+    # Named after its data file ("run1.csv", or "run1.force.csv": run1).
+    name = (profiles_path.stem if profiles_path is not None
+            else force_path.stem.removesuffix(".force") if force_path is not None
+            else f"run{index}")
 
     if gap_nm is not None:
         gap_m, given = gap_nm / 1e9, True
-    else:
+    elif profiles_path is not None:
         gap_m, given = _estimated_gap(t_s, r_m, h_m, radius_m, profiles_path), False
+    else:
+        first_velocity = velocity if schedule is None else schedule[0][1]
+        gap_m = _gap_from_force(force_t, force_n, first_velocity, viscosity, radius_m,
+                                stiffness, force_path)
+        given = False
 
     run = Run(
         index=index,
         name=name,
-        velocity_m_per_s=velocity / 1e9,
+        velocity_m_per_s=velocity,
         t_s=t_s,
         r_m=r_m,
         h_m=h_m,
@@ -382,6 +484,12 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
         motor_stop_s=motor_stop,
         duration_s=duration,
         profiles_path=profiles_path,
+        schedule=schedule,
+        force_t_s=force_t,
+        force_N=force_n,
+        force_path=force_path,
+        drive_path=drive_path,
+        drive_deviation_m=deviation,
     )
     _warn_slow_drive(run, where)
     if motor_stop is not None and motor_stop >= run.t_end_s:
@@ -392,23 +500,173 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
     return run
 
 
+def _parse_response_run(table: dict[str, Any], index: int, toml_path: Path) -> Run:
+    """A measured dynamic response (``response = "g.csv"``): G*(f, D) about held gaps,
+    fitted by ``ehdjax.response``. It has no drive and no time-domain data."""
+    where = f"{toml_path}: [[run]] #{index}"
+    clash = [k for k in table if k != "response"]
+    if clash:
+        raise ExperimentError(
+            f"{where}: a response run holds only response (G* about held gaps has no "
+            f"drive); remove {', '.join(clash)} or put them in a run of their own")
+    path = _data_path(table, "response", where, toml_path)
+    (f, d_nm, g_re, g_im), _ = _read_columns(path, RESPONSE_COLUMNS, _check_response_row)
+    empty = _frozen(np.zeros(0))
+    g = np.array(g_re + 1j * g_im)
+    g.setflags(write=False)
+    return Run(index=index, name=path.stem, velocity_m_per_s=0.0, t_s=empty, r_m=empty,
+               h_m=empty, initial_gap_m=float(np.max(d_nm)) / 1e9, initial_gap_given=True,
+               motor_stop_s=None, duration_s=None, profiles_path=None,
+               response_f_Hz=_frozen(f), response_D_m=_frozen(d_nm / 1e9), response_G=g,
+               response_path=path)
+
+
+def _check_response_row(values: Sequence[float], texts: Sequence[str], where: str) -> None:
+    f, d = values[0], values[1]
+    if f <= 0.0:
+        raise ExperimentError(f"{where}: f_Hz must be positive, got {texts[0]}")
+    if d <= 0.0:
+        raise ExperimentError(f"{where}: D_nm must be positive (a mean gap), got {texts[1]}")
+
+
+def _measured_drive(path: Path) -> tuple[tuple[tuple[float, float], ...], float]:
+    """A ``t_s,travel_nm`` CSV as a schedule (``_trajectory.simplify``) and its largest
+    deviation from the record (m)."""
+    from ._trajectory import simplify
+
+    (t, travel_nm), numbers = _read_columns(path, DRIVE_COLUMNS, _check_time)
+    _check_increasing(t, numbers, path, "a measured drive")
+    if t.size < 2:
+        raise ExperimentError(f"{path}: a measured drive needs at least two samples")
+    pairs, deviation = simplify(t, travel_nm * 1e-9)
+    return _as_schedule(pairs, path), deviation
+
+
+def _as_schedule(pairs, source) -> tuple[tuple[float, float], ...]:
+    if all(v == 0.0 for _, v in pairs):
+        raise ExperimentError(f"{source}: the recorded motor never moves")
+    return tuple((float(d), float(v)) for d, v in pairs)
+
+
+def _check_increasing(t: np.ndarray, numbers, path: Path, what: str) -> None:
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise ExperimentError(
+            f"{path}: line {numbers[i]}: t_s = {t[i]:g} does not follow t_s = {t[i - 1]:g} "
+            f"of the line before: {what}'s times must increase strictly")
+
+
+def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float,
+                   viscosity: float, stiffness: float | None) -> Run:
+    """A run read from an AFM instrument file (``ehdjax._afm``): its force is the data, its
+    recorded height the drive (reduced to a schedule), fitted up to ``afm_max_force_N``
+    (default: a quarter of the segment's largest force) before contact."""
+    from ._afm import AfmError, read_afm_curve
+    from ._trajectory import simplify
+
+    where = f"{toml_path}: [[run]] #{index}"
+    clash = [k for k in ("velocity_nm_per_s", "motor_stop_s", "duration_s", "schedule",
+                         "drive", "force") if k in table]
+    if clash:
+        raise ExperimentError(f"{where}: afm gives the force and the drive; remove "
+                              f"{', '.join(clash)}")
+    path = _data_path(table, "afm", where, toml_path)
+    segment = table.get("afm_segment", "approach")
+    curve_index = table.get("afm_index")
+    try:
+        curve = read_afm_curve(path, segment, where=f"{where}: afm", index=curve_index)
+    except AfmError as err:
+        raise ExperimentError(str(err)) from None
+    limit = _number(table, "afm_max_force_N", f"{where}: ", positive=True)
+    offset = _number(table, "afm_force_offset_N", f"{where}: ") or 0.0
+    f = np.asarray(curve.force_N) - offset  # the baseline, as the user sets it
+    if limit is None:
+        limit = _AFM_DEFAULT_FORCE_FRACTION * float(np.max(f))
+    above = np.flatnonzero(f > limit)
+    end = int(above[0]) if above.size else f.size
+    if end < 8:
+        raise ExperimentError(f"{where}: afm_max_force_N = {limit:g} leaves {end} samples "
+                              "before contact; a fit needs more (raise the limit)")
+    t0 = float(curve.t_s[0])
+    t = np.asarray(curve.t_s[:end]) - t0
+    height = curve.travel_measured_m if curve.travel_measured_m is not None else curve.travel_m
+    pairs, deviation = simplify(t, np.asarray(height[:end]))
+    schedule = _as_schedule(pairs, path)
+    gap_nm = _number(table, "initial_gap_nm", f"{where}: ", positive=True)
+    force_t, force_n = _frozen(t), _frozen(f[:end])
+    if gap_nm is not None:
+        gap_m, given = gap_nm / 1e9, True
+    else:
+        first = next((v for _, v in schedule if v != 0.0), 0.0)
+        gap_m, given = _gap_from_force(force_t, force_n, first, viscosity, radius_m,
+                                       stiffness, path), False
+    k_file = curve.spring_constant_N_per_m
+    if stiffness is not None and k_file is not None and not (
+            0.8 <= stiffness / k_file <= 1.25):
+        _warn(f"{where}: afm: the file's spring constant {k_file:.4g} N/m differs from "
+              f"[spring] stiffness_N_per_m = {stiffness:.4g}; the experiment file's is used")
+    return Run(index=index, name=path.stem, velocity_m_per_s=max(abs(v) for _, v in schedule),
+               t_s=_frozen(np.zeros(0)), r_m=_frozen(np.zeros(0)), h_m=_frozen(np.zeros(0)),
+               initial_gap_m=gap_m, initial_gap_given=given, motor_stop_s=None,
+               duration_s=None, profiles_path=None, schedule=schedule, force_t_s=force_t,
+               force_N=force_n, force_path=path, drive_path=path, drive_deviation_m=deviation)
+
+
+def _schedule(table: Mapping[str, Any], where: str) -> tuple[tuple[float, float], ...] | None:
+    """``schedule = [[duration_s, velocity_nm_per_s], ...]`` in SI (s, m/s), or None."""
+    if "schedule" not in table:
+        return None
+    clash = [k for k in ("velocity_nm_per_s", "motor_stop_s", "duration_s") if k in table]
+    if clash:
+        raise ExperimentError(
+            f"{where}schedule replaces {', '.join(clash)}: give the schedule alone (its "
+            "segments set the velocities, the stops and the duration)")
+    value = table["schedule"]
+    form = ("a list of [duration_s, velocity_nm_per_s] pairs, e.g. "
+            "[[20.0, 137.0], [5.0, 0.0], [20.0, -137.0]]")
+    if not isinstance(value, list) or not value:
+        raise ExperimentError(f"{where}schedule must be {form}, got {_show(value)}")
+    segments = []
+    for i, pair in enumerate(value):
+        at = f"{where}schedule[{i}]"
+        if (not isinstance(pair, list) or len(pair) != 2
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in pair)):
+            raise ExperimentError(f"{at} must be a pair [duration_s, velocity_nm_per_s] of "
+                                  f"numbers, got {_show(pair)}; the schedule is {form}")
+        duration, velocity = (float(x) for x in pair)
+        if not (math.isfinite(duration) and math.isfinite(velocity)):
+            raise ExperimentError(f"{at} must hold finite numbers, got {pair!r}")
+        if duration <= 0.0:
+            raise ExperimentError(f"{at}: duration_s must be positive, got {pair[0]!r}")
+        segments.append((duration, velocity / 1e9))
+    if all(v == 0.0 for _, v in segments):
+        raise ExperimentError(f"{where}schedule only holds (every velocity is 0); give at "
+                              "least one moving segment")
+    return tuple(segments)
+
+
 def _warn_slow_drive(run: Run, where: str) -> None:
     """A drive that moves the surfaces by less than a nanometre over the whole run is
     almost certainly a velocity in the wrong unit (m/s or um/s written as nm/s)."""
-    moving = run.t_end_s if run.motor_stop_s is None else min(run.t_end_s, run.motor_stop_s)
-    travel_nm = run.velocity_m_per_s * moving * 1e9
+    durations, velocities = run.segments
+    ends = np.cumsum(durations)
+    moving = np.clip(run.t_end_s - (ends - durations), 0.0, durations)
+    travel_nm = float(np.sum(np.abs(velocities) * moving)) * 1e9
     if travel_nm < 1.0:
-        _warn(f"{where}: velocity_nm_per_s = {run.velocity_m_per_s * 1e9:g} moves the "
-              f"surfaces by only {travel_nm:.3g} nm over the run ({moving:g} s of motor "
-              "travel); is it in m/s or um/s instead of nm/s?")
+        key = ("schedule" if run.schedule is not None
+               else f"velocity_nm_per_s = {run.velocity_m_per_s * 1e9:g}")
+        _warn(f"{where}: {key} moves the surfaces by only {travel_nm:.3g} nm over the run "
+              f"({float(np.sum(moving)):g} s of motor travel); is it in m/s or um/s "
+              "instead of nm/s?")
 
 
 def _check_simulable(duration: float | None, gap_nm: float | None, where: str) -> None:
-    """A run without profiles is only simulated: it needs an end time and a start gap."""
+    """A run without data is only simulated: it needs an end time and a start gap."""
     if duration is None:
         raise ExperimentError(
-            f"{where}: has neither profiles nor duration_s; give a profiles CSV to fit, "
-            "or duration_s to simulate"
+            f"{where}: has neither data (profiles, force) nor duration_s; give a profiles "
+            "or force CSV to fit, or duration_s (or a schedule) to simulate"
         )
     if gap_nm is None:
         raise ExperimentError(
@@ -416,37 +674,39 @@ def _check_simulable(duration: float | None, gap_nm: float | None, where: str) -
         )
 
 
-def _profiles_path(table: Mapping[str, Any], where: str, toml_path: Path) -> Path | None:
-    """The run's profiles file, relative to the TOML file's folder; it must exist."""
-    if "profiles" not in table:
+def _data_path(table: Mapping[str, Any], key: str, where: str, toml_path: Path) -> Path | None:
+    """The run's ``key`` file (profiles, force), relative to the TOML file's folder; it
+    must exist."""
+    if key not in table:
         return None
-    value = table["profiles"]
+    value = table[key]
     if not isinstance(value, str) or not value.strip():
         raise ExperimentError(
-            f"{where}: profiles must be a file name (a string), got {_show(value)}"
+            f"{where}: {key} must be a file name (a string), got {_show(value)}"
         )
     path = toml_path.parent / value
     try:
         found, is_file = path.exists(), path.is_file()
     except OSError as exc:  # e.g. a folder on the way that may not be listed
-        raise ExperimentError(f"{where}: cannot reach profiles {value!r}: {exc}") from None
+        raise ExperimentError(f"{where}: cannot reach {key} {value!r}: {exc}") from None
     if not found:
         raise ExperimentError(
-            f"{where}: profiles file {value!r} not found (looked for {path}; "
+            f"{where}: {key} file {value!r} not found (looked for {path}; "
             "the path is relative to the TOML file's folder)"
         )
     if not is_file:
-        raise ExperimentError(f"{where}: profiles {value!r} is not a file ({path})")
+        raise ExperimentError(f"{where}: {key} {value!r} is not a file ({path})")
     return path
 
 
-def _check_duration_covers(duration: float | None, t_s: np.ndarray, where: str) -> None:
+def _check_duration_covers(duration: float | None, t_s: np.ndarray, where: str,
+                           what: str) -> None:
     """A duration that ends before the last measurement would silently drop points."""
     if duration is not None and duration < float(np.max(t_s)):
         raise ExperimentError(
-            f"{where}: duration_s = {duration:g} ends before the last measured time "
-            f"t_s = {float(np.max(t_s)):g} in its profiles; those points would be ignored "
-            "(remove duration_s or trim the CSV)"
+            f"{where}: the run ends at {duration:g} s (duration_s or the schedule), before "
+            f"the last measured time t_s = {float(np.max(t_s)):g} in its {what}; those "
+            "points would be ignored (lengthen the run or trim the CSV)"
         )
 
 
@@ -482,19 +742,66 @@ def _warn_duplicate_names(runs: Iterable[Run], where: str) -> None:
 
 def _read_profiles(path: Path, radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read a profiles CSV; returns read-only ``t`` (s), ``r`` (m), ``h`` (m) in file order."""
+    (t, r_um, h_nm), numbers = _read_columns(path, PROFILE_COLUMNS, _check_signs)
+    _check_duplicates(t, r_um, numbers, path)
+    _warn_units(r_um, h_nm, radius_m, path)
+    return _frozen(t), _frozen(r_um / 1e6), _frozen(h_nm / 1e9)
+
+
+def _read_columns(path: Path, wanted: Sequence[str], check):
+    """A CSV's ``wanted`` columns as float64 arrays, and the file's line number of each
+    row. Every problem (no header, a missing column, a bad cell, a value ``check``
+    refuses) is an ``ExperimentError`` naming the file and line."""
     text = _decode(_read_bytes(path), str(path))
     lines = [(n, line) for n, line in _numbered_lines(text) if line.strip()]
     if not lines:
+        raise ExperimentError(f"{path}: file is empty; expected a header {','.join(wanted)}")
+    columns = _header_columns(lines[0], path, wanted)
+    rows = _data_rows(lines[1:], columns, path, wanted, check)
+    return [np.array(col, dtype=np.float64) for col in zip(*rows)], [n for n, _ in lines[1:]]
+
+
+def _read_force(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a force CSV (``t_s,F_N``); returns read-only ``t`` (s, strictly increasing
+    as required) and ``F`` (N, repulsive positive)."""
+    (t, f), numbers = _read_columns(path, FORCE_COLUMNS, _check_time)
+    _check_increasing(t, numbers, path, "a force curve")
+    f_scale = float(np.max(np.abs(f)))
+    if f_scale > 1.0:
+        _warn_unit(path, f"largest |F_N| is {f_scale:.3g} N, over 1 N: these look like "
+                   "nN, uN or mN typed as newtons")
+    return _frozen(t), _frozen(f)
+
+
+def _check_time(values: Sequence[float], texts: Sequence[str], where: str) -> None:
+    if values[0] < 0.0:
         raise ExperimentError(
-            f"{path}: file is empty; expected a header {','.join(PROFILE_COLUMNS)}"
-        )
-    columns = _header_columns(lines[0], path)
-    rows = _data_rows(lines[1:], columns, path)
-    t, r_um, h_nm = (np.array(col, dtype=np.float64) for col in zip(*rows))
-    lines_of_rows = [n for n, _ in lines[1:]]
-    _check_duplicates(t, r_um, lines_of_rows, path)
-    _warn_units(r_um, h_nm, radius_m, path)
-    return _frozen(t), _frozen(r_um / 1e6), _frozen(h_nm / 1e9)
+            f"{where}: t_s must not be negative (time since the motor started), got "
+            f"{texts[0]}")
+
+
+def _gap_from_force(t_s: np.ndarray, f_n: np.ndarray, velocity: float, viscosity: float,
+                    radius_m: float, stiffness: float | None, path: Path) -> float:
+    """A starting h00 (m) from a force curve: Reynolds' rigid law ``F (h00 - V t + F/k)
+    = 6 pi eta R^2 V`` fitted (least squares in h00) to the points of the first
+    approach still far from contact (below a third of the largest force). The fit frees
+    h00; this is only where it starts."""
+    hint = "give initial_gap_nm in the [[run]] table"
+    if not velocity > 0 or not viscosity > 0:
+        raise ExperimentError(f"{path}: cannot estimate the initial gap from a force curve "
+                              f"whose motor does not start by approaching; {hint}")
+    far = (f_n > 0) & (f_n <= np.max(f_n) / 3.0)
+    if np.count_nonzero(far) < 3:
+        raise ExperimentError(f"{path}: too few positive forces to estimate the initial "
+                              f"gap from; {hint}")
+    f, t = f_n[far], t_s[far]
+    c = 6.0 * np.pi * viscosity * radius_m**2 * velocity
+    compliance = 0.0 if stiffness is None else 1.0 / stiffness
+    gap = float(np.sum(f * (c + (velocity * t - f * compliance) * f)) / np.sum(f * f))
+    if not gap > 0:
+        raise ExperimentError(f"{path}: the initial gap estimated from the force "
+                              f"({gap * 1e9:.3g} nm) is not positive; {hint}")
+    return gap
 
 
 def _numbered_lines(text: str) -> Iterable[tuple[int, str]]:
@@ -511,17 +818,18 @@ def _cells(line: str, where: str) -> list[str]:
         raise ExperimentError(f"{where}: not a valid CSV line: {exc}") from None
 
 
-def _header_columns(numbered: tuple[int, str], path: Path) -> list[str]:
-    """Header names; every required column present, each name once."""
+def _header_columns(numbered: tuple[int, str], path: Path,
+                    wanted: Sequence[str]) -> list[str]:
+    """Header names; every ``wanted`` column present, each name once."""
     number, line = numbered
     where = f"{path}: line {number}"
     names = _cells(line, where)
-    expected = ",".join(PROFILE_COLUMNS)
+    expected = ",".join(wanted)
     if names and _parses_as_float(names[0]):
         raise ExperimentError(
             f"{where}: no header: the first line looks like data; add the header {expected}"
         )
-    missing = [c for c in PROFILE_COLUMNS if c not in names]
+    missing = [c for c in wanted if c not in names]
     if missing:
         found = ", ".join(repr(n) for n in names)
         raise ExperimentError(
@@ -531,7 +839,7 @@ def _header_columns(numbered: tuple[int, str], path: Path) -> list[str]:
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
         raise ExperimentError(f"{where}: header repeats column(s) {', '.join(repeated)}")
-    extra = [n for n in names if n not in PROFILE_COLUMNS]
+    extra = [n for n in names if n not in wanted]
     if extra:
         _warn(
             f"{where}: ignoring extra column(s) {', '.join(repr(n) for n in extra)}; "
@@ -540,15 +848,15 @@ def _header_columns(numbered: tuple[int, str], path: Path) -> list[str]:
     return names
 
 
-def _data_rows(
-    lines: Sequence[tuple[int, str]], columns: Sequence[str], path: Path
-) -> list[tuple[float, float, float]]:
-    """Every data row as ``(t_s, r_um, h_nm)``; any bad row is an error, never skipped."""
+def _data_rows(lines: Sequence[tuple[int, str]], columns: Sequence[str], path: Path,
+               wanted: Sequence[str], check) -> list[tuple[float, ...]]:
+    """Every data row as a tuple in ``wanted`` order; any bad row is an error, never
+    skipped. ``check(values, texts, where)`` refuses impossible values."""
     if not lines:
         raise ExperimentError(
             f"{path}: no data rows after the header; a run needs measured points"
         )
-    positions = [columns.index(c) for c in PROFILE_COLUMNS]
+    positions = [columns.index(c) for c in wanted]
     rows = []
     for number, line in lines:
         where = f"{path}: line {number}"
@@ -559,9 +867,9 @@ def _data_rows(
                 f"got {len(cells)}: {line.strip()!r}"
             )
         texts = [cells[i] for i in positions]
-        t, r, h = (_cell_value(text, name, where) for text, name in zip(texts, PROFILE_COLUMNS))
-        _check_signs((t, r, h), texts, where)
-        rows.append((t, r, h))
+        values = tuple(_cell_value(text, name, where) for text, name in zip(texts, wanted))
+        check(values, texts, where)
+        rows.append(values)
     return rows
 
 

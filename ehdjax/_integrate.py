@@ -25,7 +25,7 @@ from ._grid import RadialGrid, make_grid
 from ._rosenbrock import Rodas5P
 from ._scales import Groups, Scales
 from ._scene import Scene, SceneError
-from ._solids import MotorTravel, Oscillation, Spring
+from ._solids import MotorTravel, Oscillation, ScheduleTravel, Spring
 from ._status import STATUS_MESSAGES as STATUS_MESSAGES
 from ._status import status_message as status_message
 from ._validity import MAX_STRAIN as MAX_STRAIN
@@ -265,16 +265,24 @@ def build_dynamics(scene: Scene, grid: RadialGrid):
     scales = Scales.of(scene)
     groups = Groups.of(scene, scales)
     drive = scene.drive
-    t_stop = None if drive.motor_stop is None else drive.motor_stop / scales.time
     oscillation = None
     if drive.oscillation_amplitude is not None:
         oscillation = Oscillation(
             amplitude=drive.oscillation_amplitude / scales.gap,
             omega=2.0 * jnp.pi * drive.oscillation_frequency * scales.time)
-    spring = Spring(
-        sigma=scales.force / (drive.stiffness * scales.gap), motor=MotorTravel(t_stop),
-        x00=groups.initial_gap, v=groups.velocity, oscillation=oscillation,
-    )
+    sigma = scales.force / (drive.stiffness * scales.gap)
+    if drive.schedule is None:
+        t_stop = None if drive.motor_stop is None else drive.motor_stop / scales.time
+        motor, v = MotorTravel(t_stop), groups.velocity
+    else:
+        # Each segment's velocity in solver units (T / H, from the scale-only speed), so
+        # that derivatives reach every segment's own velocity, once.
+        sched = drive.schedule
+        motor = ScheduleTravel(ends=jnp.cumsum(sched.durations) / scales.time,
+                               velocities=sched.velocities * scales.time / scales.gap)
+        v = jnp.ones(())
+    spring = Spring(sigma=sigma, motor=motor, x00=groups.initial_gap, v=v,
+                    oscillation=oscillation)
     return scene.solid.dynamics(scales, groups, grid, spring), scales
 
 
@@ -320,7 +328,11 @@ def _simulate(scene: Scene, ts, grid: RadialGrid, options: SolverOptions) -> Sol
         # A float condition, so the stop time is located by a root find, not a step end.
         return dyn.min_gap(t, y) - floor
 
-    jump_ts = None if dyn.spring.motor.t_stop is None else jnp.reshape(dyn.spring.motor.t_stop, (1,))
+    jump_ts = dyn.spring.motor.jump_times()
+    if jump_ts is not None:
+        # A jump at (or past) the end changes nothing but costs steps (diffrax clips the
+        # last steps toward it): moved beyond the end.
+        jump_ts = jnp.where(jump_ts < ts_hat[-1], jump_ts, 2.0 * ts_hat[-1] + 1.0)
     controller = diffrax.PIDController(
         rtol=options.rtol, atol=options.atol, pcoeff=options.pcoeff,
         icoeff=options.icoeff, jump_ts=jump_ts,

@@ -28,24 +28,37 @@ class RunSampling:
     """Where a run is compared with the model.
 
     ``times`` (T,) distinct save times in s; ``time_index`` (P,) and ``r_m`` (P,) give
-    each point; ``h_m`` (P,) the measured gaps in m (empty for a run without profiles).
+    each profile point; ``h_m`` (P,) the measured gaps in m (empty for a run without
+    profiles); ``force_index`` (Q,) the save time of each measured force (empty for a
+    run without a force curve).
     """
 
     times: np.ndarray
     time_index: np.ndarray
     r_m: np.ndarray
     h_m: np.ndarray
+    force_index: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 def run_sampling(run: Run, length_scale: float) -> RunSampling:
-    """Measured points of a run, or a default (t, r) grid when it has none.
+    """Measured points of a run (profiles and force, at the union of their times), or
+    a default (t, r) grid when it has none.
 
     ``length_scale`` is sqrt(2 R h00) in m: a run without profiles is saved out to twice
-    it, where the deformation lives.
+    it, where the deformation lives (a force-only run at its force times too).
     """
-    if run.t_s.size:
-        times, index = np.unique(run.t_s, return_inverse=True)
-        return RunSampling(times, index.astype(np.int64), run.r_m, run.h_m)
+    if run.has_data:
+        times = np.unique(np.concatenate([run.t_s, run.force_t_s]))
+        if run.has_profiles:
+            index, r_m = np.searchsorted(times, run.t_s), run.r_m
+        else:  # the shape of the deformation, for plots: a few profiles
+            picks = np.unique(np.linspace(0, times.size - 1, 6).astype(np.int64))
+            radii = np.linspace(0.0, 2.0 * length_scale, DEFAULT_RADII)
+            tt, rr = np.meshgrid(picks, radii, indexing="ij")
+            index, r_m = tt.ravel(), rr.ravel()
+        return RunSampling(times, index.astype(np.int64), r_m, run.h_m,
+                           np.searchsorted(times, run.force_t_s).astype(np.int64))
     times = np.linspace(0.0, run.t_end_s, DEFAULT_SAVE_COUNT)
     radii = np.linspace(0.0, 2.0 * length_scale, DEFAULT_RADII)
     tt, rr = np.meshgrid(np.arange(times.size), radii, indexing="ij")
@@ -59,12 +72,12 @@ def experiment_grid(experiment: Experiment, runs=None, n: int = 241) -> RadialGr
     past the largest measured radius and the expected rim ``sqrt(R V t / 2)``; a bonded
     layer's core is refined to cells of at most half its thickness (``layer_grid``).
     """
-    runs = experiment.runs if runs is None else runs
+    if runs is None:  # the time-domain runs (a response run has no drive)
+        runs = [run for run in experiment.runs if not run.has_response]
     core = 1.5
     for run in runs:
         length = np.sqrt(2.0 * experiment.radius_m * run.initial_gap_m)
-        t_end = run.t_end_s if run.motor_stop_s is None else min(run.t_end_s, run.motor_stop_s)
-        rim = np.sqrt(experiment.radius_m * run.velocity_m_per_s * max(t_end, 0.0) / 2.0)
+        rim = np.sqrt(experiment.radius_m * run.max_approach_m / 2.0)
         r_data = float(np.max(run.r_m)) if run.r_m.size else 0.0
         core = max(core, 1.2 * rim / length, 1.1 * r_data / length)
     # Rounded up to a quarter, so that experiments of similar extent share one grid and

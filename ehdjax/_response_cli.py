@@ -2,7 +2,7 @@
 
     ehdjax response EXPERIMENT.toml --young-modulus-Pa E [--solid-viscosity-Pa-s Y] \
         --frequency-Hz 20,200 --gaps-nm 300,1000,3000,10000 --out DIR \
-        [--grid-n 401] [--no-plots] [--force] [--quiet]
+        [--approach-velocity-nm-per-s V] [--grid-n 401] [--no-plots] [--force] [--quiet]
 
 Needs only ``[fluid]``, ``[sphere]`` and ``[film]`` of the experiment (``[spring]`` and
 ``[[run]]`` may be absent: G* does not depend on the spring). Writes, atomically
@@ -13,6 +13,11 @@ Needs only ``[fluid]``, ``[sphere]`` and ``[film]`` of the experiment (``[spring
 - ``DIR/response.png`` (unless ``--no-plots``): G' and G'' against D on log axes per
   frequency, with the rigid line 6 pi eta R^2 omega / D and D_c = 8 R (eta omega /
   E*)^(2/3), E* = E / (1 - nu^2), marked.
+
+``--approach-velocity-nm-per-s V`` linearises about a slow approach at V through each
+gap instead of the state held at rest (``ehdjax.response(..., approach_velocity=V)``;
+negative: retraction); the table's columns stay the same, and the plot's title and the
+summary name V.
 
 Exit codes: 0 written, 2 bad input (one line on stderr naming the file, key or option
 and the value; nothing written).
@@ -36,6 +41,19 @@ from ._args import UsageError as _Usage
 from ._args import positive_list, positive_number
 
 
+def _finite_number(text: str) -> float:
+    """argparse type: a finite float (any sign), with a one-line message otherwise."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``response`` subcommand to ``subparsers`` (argparse's add_subparsers)."""
     p = subparsers.add_parser(
@@ -50,6 +68,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--gaps-nm", type=positive_list("gaps", "nm", "300,1000"), required=True,
                    dest="gaps", metavar="D1,D2,...",
                    help="mean undeformed central gaps in nm")
+    p.add_argument("--approach-velocity-nm-per-s", type=_finite_number, default=None,
+                   dest="approach_velocity", metavar="V",
+                   help="linearise about a slow approach at V nm/s through each gap "
+                        "(negative: retraction; default: the state held at rest)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--grid-n", type=int, default=401, help="radial nodes (default 401)")
     p.add_argument("--force", action="store_true",
@@ -114,14 +136,21 @@ def _run(args) -> int:
     gaps = np.asarray(args.gaps) * 1e-9
     film = type(solid).__name__ + (f"({type(solid.elastic).__name__})"
                                    if hasattr(solid, "elastic") else "")
+    velocity = None if args.approach_velocity is None else args.approach_velocity * 1e-9
+    state = ("held at rest" if velocity is None
+             else f"approaching at {args.approach_velocity:g} nm/s")
     _log(args, f"response: {len(freqs)} frequencies x {len(gaps)} gaps, film {film}, "
-               f"grid n = {grid.n}")
+               f"{state}, grid n = {grid.n}")
     try:
-        result = response(scene, freqs, gaps, grid=grid)
+        result = response(scene, freqs, gaps, grid=grid, approach_velocity=velocity)
     except SceneError as err:
         raise _Usage(str(err)) from None
     g = np.asarray(result.G)
     if not np.all(np.isfinite(g)):
+        if velocity is not None:
+            raise _Usage(f"--approach-velocity-nm-per-s {args.approach_velocity:g}: the "
+                         "approach's base state did not converge at some gap (too fast "
+                         "for a quasi-steady state); lower it")
         raise _Usage("the response is not finite; check the parameters")
     _log(args, f"solved in {time.perf_counter() - start:.2f} s")
 
@@ -132,7 +161,7 @@ def _run(args) -> int:
     d_c = np.asarray(result.crossover_distance_m)
     for f, dc in zip(freqs, d_c):
         print(f"f = {f:g} Hz: D_c = {dc * 1e9:.4g} nm")
-    print(f"wrote {1 if args.no_plots else 2} files to {args.out} in "
+    print(f"wrote {1 if args.no_plots else 2} files to {args.out} ({state}) in "
           f"{time.perf_counter() - start:.1f} s")
     return 0
 
@@ -171,6 +200,8 @@ def _plot(path: Path, experiment, args, result) -> None:
     ax.set_xlabel("mean gap D (nm)")
     ax.set_ylabel("G', G'' (N/m)")
     kv = "" if args.eta_s is None else f", eta_s = {args.eta_s:g} Pa s"
+    if args.approach_velocity is not None:
+        kv += f", approaching at {args.approach_velocity:g} nm/s"
     ax.set_title(f"E = {args.E:g} Pa{kv}; dotted: rigid 6 pi eta R^2 omega / D; "
                  "lines: D_c = 8R(eta omega/E*)^(2/3)", fontsize=8)
     ax.legend(fontsize=7, ncol=2)

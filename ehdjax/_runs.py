@@ -15,7 +15,7 @@ from ._layout import DEFAULT_SAVE_COUNT as DEFAULT_SAVE_COUNT
 from ._layout import RunSampling as RunSampling
 from ._layout import experiment_grid as grid_for
 from ._layout import run_sampling as sampling_for
-from ._scene import Drive, Fluid, Scene, Sphere
+from ._scene import Drive, Fluid, Schedule, Scene, Sphere
 from ._solids import AbstractSolid, HalfSpace, KelvinVoigt
 
 
@@ -36,11 +36,15 @@ def scene_for(experiment: Experiment, run: Run, solid: AbstractSolid, initial_ga
     return Scene(
         fluid=Fluid(experiment.viscosity_Pa_s),
         sphere=Sphere(experiment.radius_m),
-        drive=Drive(
-            experiment.stiffness_N_per_m,
-            run.velocity_m_per_s,
-            run.initial_gap_m if initial_gap is None else initial_gap,
-            run.motor_stop_s,
-        ),
+        drive=_drive(experiment, run, run.initial_gap_m if initial_gap is None else initial_gap),
         solid=solid,
     )
+
+
+def _drive(experiment: Experiment, run: Run, initial_gap) -> Drive:
+    """The run's motor as the file gives it: an approach (with its stop), or a schedule."""
+    if run.schedule is None:
+        return Drive(experiment.stiffness_N_per_m, run.velocity_m_per_s, initial_gap,
+                     run.motor_stop_s)
+    return Drive(experiment.stiffness_N_per_m, initial_gap=initial_gap,
+                 schedule=Schedule.of(run.schedule))

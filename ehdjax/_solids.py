@@ -13,7 +13,8 @@ the state its physics needs:
   differential-algebraic system (see ``ViscoelasticDynamics``).
 
 Each system is ``M dy/dt = f(t, y)`` with M constant per solve. Units inside: see
-``_scales``; ``d(t) = min(t, t_stop)`` is the motor travel and ``V(t) = d'(t)``.
+``_scales``; ``d(t)`` is the motor travel (``MotorTravel``: ``min(t, t_stop)``;
+``ScheduleTravel``: segments of constant velocity) and ``V(t) = d'(t)``.
 """
 
 from __future__ import annotations
@@ -52,6 +53,40 @@ class MotorTravel(eqx.Module):
     def velocity(self, t):
         return 1.0 if self.t_stop is None else jnp.where(t < self.t_stop, 1.0, 0.0)
 
+    def jump_times(self):
+        """Times (nondimensional) where the velocity steps: integrator step ends."""
+        return None if self.t_stop is None else jnp.reshape(self.t_stop, (1,))
+
+
+class ScheduleTravel(eqx.Module):
+    """A motor program of S segments of constant velocity, then at rest (nondimensional).
+
+    ``ends`` (S,): the segments' end times, increasing; ``velocities`` (S,): each
+    segment's velocity (approach positive). The travel is continuous and piecewise
+    linear; each segment end is a jump of the velocity, so an integrator step end.
+    """
+
+    ends: jax.Array
+    velocities: jax.Array
+
+    def _starts(self):
+        return jnp.concatenate([jnp.zeros(1, self.ends.dtype), self.ends[:-1]])
+
+    def travel(self, t):
+        starts = self._starts()
+        return jnp.sum(self.velocities * jnp.clip(t - starts, 0.0, self.ends - starts))
+
+    def velocity(self, t):
+        # Each segment owns its end instant (left-continuous): diffrax steps to just
+        # before a jump and on from just after it, so only a run that ends exactly at a
+        # segment end evaluates there, and it must see the segment it was in.
+        starts = self._starts().at[0].set(-jnp.inf)
+        inside = (t > starts) & (t <= self.ends)
+        return jnp.sum(jnp.where(inside, self.velocities, 0.0))
+
+    def jump_times(self):
+        return self.ends
+
 
 class Oscillation(eqx.Module):
     """A sinusoidal motor travel ``a sin(omega t)`` (nondimensional: ``a`` in units of the
@@ -77,7 +112,7 @@ class Spring(eqx.Module):
     """
 
     sigma: jax.Array
-    motor: MotorTravel
+    motor: MotorTravel | ScheduleTravel
     x00: jax.Array
     v: jax.Array
     oscillation: Oscillation | None = None

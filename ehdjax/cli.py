@@ -169,6 +169,7 @@ def _simulate_command(args) -> int:
         experiment = load_experiment(args.experiment)
     except ExperimentError as err:
         raise UsageError(str(err)) from None
+    experiment = _time_domain(experiment, args)
     try:
         grid = experiment_grid(experiment, n=args.grid_n)
     except ValueError as err:
@@ -190,8 +191,8 @@ def _simulate_command(args) -> int:
                              f"({run.name}) has no save time after t = 0")
         rows.append(run_parameters(
             experiment.viscosity_Pa_s, experiment.radius_m, experiment.stiffness_N_per_m,
-            run.velocity_m_per_s, run.initial_gap_m, run.motor_stop_s, run.t_end_s,
-            args.E, experiment.poisson_ratio, experiment.thickness_m, args.eta_s))
+            run.segments, run.initial_gap_m, args.E, experiment.poisson_ratio,
+            experiment.thickness_m, args.eta_s))
         samplings.append(sampling)
 
     _log(args, f"simulate: {len(rows)} run(s) of {args.experiment} in one program, grid "
@@ -222,16 +223,33 @@ def _simulate_command(args) -> int:
                 _plot_run(tmp / f"{run.name}.png", experiment, run, sampling, sol)
         count = sum(1 for _ in tmp.iterdir())
     for run, sol, strain in summary:
+        tension = min_pressure(sol)
         print(f"run {run.index} ({run.name}): {sol.message}; peak strain "
-              f"{100 * strain:.2g} %; final force {_final(sol.force, sol.valid):.4g} N")
+              f"{100 * strain:.2g} %; final force {_final(sol.force, sol.valid):.4g} N"
+              + (f"; fluid in tension down to {tension:.3g} Pa" if tension < 0 else ""))
     print(f"wrote {count} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return status
+
+
+def _time_domain(experiment, args):
+    """The experiment without its response runs (G* about held gaps has no time course;
+    ``ehdjax response`` computes it), saying so; none left is a usage error."""
+    import dataclasses
+
+    kept = tuple(run for run in experiment.runs if not run.has_response)
+    if len(kept) < len(experiment.runs):
+        if not kept:
+            raise UsageError(f"{args.experiment}: every run is a measured response G*(f, D); "
+                             "simulate runs in time: use ehdjax response for G*")
+        _log(args, f"simulate: {len(experiment.runs) - len(kept)} response run(s) left out "
+                   "(ehdjax response computes G*)")
+    return dataclasses.replace(experiment, runs=kept)
 
 
 SUMMARY_FILE = "summary.csv"
 SUMMARY_COLUMNS = ("run", "name", "velocity_nm_per_s", "initial_gap_nm", "status",
                    "t_final_s", "steps", "peak_strain", "final_force_N",
-                   "final_h_center_nm")
+                   "final_h_center_nm", "min_pressure_Pa")
 
 
 def _final(values, valid) -> float:
@@ -239,6 +257,18 @@ def _final(values, valid) -> float:
 
     valid = np.asarray(valid)
     return float(np.asarray(values)[valid][-1]) if valid.any() else float("nan")
+
+
+def min_pressure(sol) -> float:
+    """The most negative pressure (Pa) of a run at its save times: a retracting sphere
+    puts the fluid in tension, and the model has no cavitation (docs/model.md), so a
+    user judges from this whether the liquid could hold it. 0 if it never goes negative."""
+    import numpy as np
+
+    valid = np.asarray(sol.valid)
+    if not valid.any():
+        return float("nan")
+    return min(0.0, float(np.min(np.asarray(sol.p)[valid])))
 
 
 def _write_summary(path: Path, summary) -> None:
@@ -252,6 +282,7 @@ def _write_summary(path: Path, summary) -> None:
             f"{float(sol.t_final):.10g}", str(int(sol.num_steps)), f"{strain:.6g}",
             f"{_final(sol.force, sol.valid):.10g}",
             f"{_final(sol.h[:, 0], sol.valid) * 1e9:.10g}",
+            f"{min_pressure(sol):.10g}",
         ]))
     path.write_text("\n".join(lines) + "\n")
 
@@ -280,6 +311,9 @@ def _sweep_command(args) -> int:
             raise UsageError(f"--run {args.run}: {args.experiment} has "
                              f"{len(experiment.runs)} run(s)")
         run = experiment.runs[args.run - 1]
+        if run.has_response:
+            raise UsageError(f"--run {args.run}: run {run.name} is a measured response "
+                             "G*(f, D) with no drive to sweep; use ehdjax response")
         solid = solid_for(experiment, args.E, args.eta_s)
         scene = scene_for(experiment, run, solid)
         duration = run.t_end_s if args.duration is None else args.duration

@@ -1,4 +1,5 @@
-"""Fitting the film's modulus and viscosity to measured gap profiles, through ehdjax.
+"""Fitting the film's modulus and viscosity to measured gap profiles and force curves,
+through ehdjax.
 
 ``fit(load_experiment(path), FitSettings(...))`` returns a ``FitResult``: the headline
 model's parameters with standard errors, both models' chi^2 and the likelihood-ratio

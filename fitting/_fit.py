@@ -1,5 +1,5 @@
-"""Fit the film's E (and Kelvin-Voigt viscosity) to measured gap profiles, with error bars
-that mean what they say.
+"""Fit the film's E (and Kelvin-Voigt viscosity) to measured gap profiles and force curves,
+with error bars that mean what they say.
 
 The sequence (``fit``):
 1. **Start.** E from a batched scan of elastic fits, 1 kPa..1 GPa, on a coarse grid.
@@ -31,17 +31,18 @@ import numpy as np
 
 from ehdjax._config import require_x64
 from ehdjax._experiment import Experiment, ExperimentError
+from ehdjax._grid import make_grid
 from ehdjax._layout import run_sampling as sampling_for
 
+from . import _data
 from . import _uncertainty as unc
-from ._model import Batch, Model, Tolerance, fit_grid, make_batch, wider
+from ._model import (Batch, Model, ResponseSpec, Tolerance, fit_grid, make_batch,
+                     response_data, wider)
 from ._optimizer import Minimum, gauss_newton_step, minimise, standard_errors, with_offset
 from ._parameters import Layout, bounds, time_scale, trust_radius
 
 # Relative standard error beyond which a parameter is reported as not identifiable.
 _IDENTIFIABLE_REL_ERR = 0.5
-# nm: residuals below this are never a misfit (the forward model's own accuracy).
-_MODEL_RESOLUTION_NM = 0.1
 # p-value below which the data support tau > 0.
 _LR_LEVEL = 0.05
 MODELS = ("auto", "elastic", "kelvin-voigt")
@@ -61,8 +62,13 @@ class FitSettings:
         young_modulus_start: Pa; None scans 1 kPa..1 GPa for the best elastic fit.
         solid_viscosity_start: Pa s; None starts Kelvin-Voigt at the elastic optimum
             (eta_s = 0).
-        noise_nm: the measurement's noise if known (sets chi^2 and the error bars);
+        noise_nm: the profiles' noise if known (sets chi^2 and the error bars);
             None estimates it from the residuals.
+        force_noise_N: the force curves' noise if known, N; None estimates it without
+            the model (local fits along t) to weigh force against profiles, and the
+            residuals set its scale.
+        response_noise_N_per_m: the noise of measured G' and G'' if known, N/m; None
+            estimates it likewise (local fits along log D).
         grid_n: radial nodes of the first solver grid (the check may refine it).
         numerical_check: estimate the discretisation's effect on the parameters and
             correct for it (True, default).
@@ -84,6 +90,8 @@ class FitSettings:
     young_modulus_start: float | None = None
     solid_viscosity_start: float | None = None
     noise_nm: float | None = None
+    force_noise_N: float | None = None
+    response_noise_N_per_m: float | None = None
     grid_n: int = 81
     numerical_check: bool = True
     numerical_tolerance: float = 0.2
@@ -96,7 +104,8 @@ class FitSettings:
     def __post_init__(self):
         if self.model not in MODELS:
             raise ValueError(f"model must be one of {MODELS}, got {self.model!r}")
-        for name in ("young_modulus_start", "noise_nm"):
+        for name in ("young_modulus_start", "noise_nm", "force_noise_N",
+                     "response_noise_N_per_m"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
@@ -161,9 +170,9 @@ class FitResult:
     initial_gap_stderr_nm: dict
     parameter_names: list
     correlation: list
-    noise_nm: float
+    noise_nm: float | None  # the profiles' (None without profiles): see ``data``
     noise_model_free_nm: float | None
-    residual_rms_nm: float
+    residual_rms_nm: float | None
     chi2_per_dof: float
     misfit: bool
     fits: dict
@@ -184,32 +193,61 @@ class FitResult:
     wall_time_s: float
     timing_s: dict
     settings: dict
+    # Per data type ("profiles", "force"): points, the fit's noise, the noise estimated
+    # without the model, the residual rms (each in the type's unit: nm, N), misfit.
+    data: dict = dataclasses.field(default_factory=dict)
 
 
 class _Context:
     """What every model fit of one experiment shares: runs, batch, constants, timing."""
 
-    def __init__(self, experiment: Experiment, runs, settings: FitSettings, say, cache):
+    def __init__(self, experiment: Experiment, runs, response_runs, settings: FitSettings,
+                 say, cache):
+        """``runs``: the time-domain runs (profiles, force); ``response_runs``: G*(f, D)."""
         self.experiment, self.runs, self.settings, self.say = experiment, runs, settings, say
         self.cache = cache
-        self.batch: Batch = make_batch(runs)
-        self.n_points = int(np.sum(np.asarray(self.batch.mask)))
+        self.data = _data.data_set(runs, settings.noise_nm, settings.force_noise_N,
+                                   response_runs, settings.response_noise_N_per_m)
+        self.batch: Batch | None = make_batch(runs, self.data.weights()) if runs else None
+        self.response = None
+        self.n_response = 2 * sum(run.response_G.size for run in response_runs)
+        if response_runs:
+            self.response = (ResponseSpec.of(experiment, response_runs),
+                             response_data(response_runs, self.data.response_weight()))
+        head = self.batch.point_mask if self.batch is not None else np.zeros(0)
+        self.point_mask = np.concatenate([head, np.ones(self.n_response)])
+        self.n_points = int(np.sum(self.point_mask))
+        ref = self.data.reference()
+        # No noise is taken as smaller than the forward model's own resolution.
+        self.sigma2_floor = (ref.resolution * ref.weight / ref.per_si) ** 2
         self.t_scale = time_scale(runs)
+        if response_runs:  # a retardation time is resolved against the highest frequency
+            f_max = max(float(np.max(run.response_f_Hz)) for run in response_runs)
+            self.t_scale = min(self.t_scale if runs else np.inf, 1.0 / (2 * np.pi * f_max))
         self.timing: dict = {}
         self.models: list[Model] = []
         self._grids: dict = {}
 
     def grid(self, n: int):
         if n not in self._grids:
-            self._grids[n] = fit_grid(self.experiment, self.runs, n)
+            # Without time-domain runs the grid is unused (the response has its own).
+            self._grids[n] = (fit_grid(self.experiment, self.runs, n) if self.runs
+                              else make_grid(n=n))
         return self._grids[n]
+
+    def response_for(self, n: int):
+        """(ResponseSpec on the response grid that goes with n nodes, data), or None."""
+        if self.response is None:
+            return None
+        return self.response[0].for_grid(n), self.response[1]
 
     def options(self, rtol: float) -> Tolerance:
         return Tolerance(rtol, self.settings.unroll_stages)
 
     def model(self, layout: Layout, fixed, n: int, rtol: float | None = None) -> Model:
         m = Model(self.experiment, layout, self.batch, fixed, self.grid(n),
-                  self.options(self.settings.rtol if rtol is None else rtol), self.cache)
+                  self.options(self.settings.rtol if rtol is None else rtol), self.cache,
+                  self.response_for(n))
         self.models.append(m)
         return m
 
@@ -228,29 +266,34 @@ class _Context:
 
 def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
         progress: Callable[[str], None] | None = None, cache=None) -> FitResult:
-    """Fit the film of ``experiment`` to its measured profiles (all runs jointly).
+    """Fit the film of ``experiment`` to its measured profiles and force curves (all runs
+    jointly, each data type weighed by its own noise: ``fitting._data``).
 
     ``progress`` receives one line per iteration; ``cache`` is a folder that keeps the
     compiled programs between processes (``ehdjax._config.cache_dir()``; None: none).
 
-    Raises ``ExperimentError`` when no run has profiles, ``RuntimeError`` when the model
-    cannot simulate the runs at any start value.
+    Raises ``ExperimentError`` when a run has no data to fit (profiles or force),
+    ``RuntimeError`` when the model cannot simulate the runs at any start value.
     """
     require_x64()
     started = time.perf_counter()
     say = progress or (lambda text: None)
-    runs = [run for run in experiment.runs if run.t_s.size]
-    if not runs:
-        raise ExperimentError(f"{experiment.path}: no run has measured profiles to fit")
-    ctx = _Context(experiment, runs, settings, say, cache)
+    for run in experiment.runs:
+        if not (run.has_data or run.has_response):
+            raise ExperimentError(
+                f"{experiment.path}: [[run]] #{run.index}: has neither profiles nor force "
+                "to fit (give profiles = \"...csv\" or force = \"...csv\", or remove the "
+                "run)")
+    runs = [run for run in experiment.runs if not run.has_response]
+    response_runs = [run for run in experiment.runs if run.has_response]
+    if not experiment.runs:
+        raise ExperimentError(f"{experiment.path}: no run to fit")
+    ctx = _Context(experiment, runs, response_runs, settings, say, cache)
     free_gap = settings.fit_initial_gap
     free_runs = tuple(i for i, run in enumerate(runs)
                       if (free_gap if free_gap is not None else not run.initial_gap_given))
     with ctx.timed("start_scan"):
         e_start = settings.young_modulus_start or _scan_young_modulus(ctx)
-    with ctx.timed("noise_estimate"):
-        noise_free = unc.model_free_noise(runs)  # (nm, windows) or None
-
     fits = {}
     elastic_layout = Layout(settings.fit_young_modulus, False, "fixed_tau", free_runs,
                             len(runs))
@@ -280,7 +323,7 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
         say("Kelvin-Voigt film:")
         with ctx.timed("kelvin_voigt_fit"):
             fits["kelvin-voigt"] = _fit_viscous(ctx, kv_layout, (log_e0, x_fixed), theta0,
-                                                fits.get("elastic"), noise_free)
+                                                fits.get("elastic"))
 
     if viscous and "elastic" in fits:
         with ctx.timed("elastic_fit"):
@@ -295,7 +338,7 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     say(f"model: {headline}" + (f" (likelihood-ratio p = {lr['p_value']:.3g})"
                                  if "p_value" in lr else ""))
     with ctx.timed("bounds"):
-        result = _summarise(ctx, fits, headline, lr, noise_free)
+        result = _summarise(ctx, fits, headline, lr)
     result.wall_time_s = time.perf_counter() - started
     evaluations = [t for m in ctx.models for t in m.evaluation_times]
     result.timing_s = dict(ctx.timing, evaluations=len(evaluations),
@@ -323,10 +366,10 @@ def _extend_with_tau(elastic: ModelFit, kv_layout: Layout):
     return np.concatenate([theta[:k], [0.0], theta[k:]])
 
 
-def _describe(layout: Layout, fixed):
+def _describe(layout: Layout, fixed, unit: str):
     def describe(theta, loss):
         log_e, tau, _ = layout.unpack(np.asarray(theta), fixed, layout.n_runs)
-        text = f"loss {loss:.6g} nm^2  E {math.exp(float(log_e)):.6g} Pa"
+        text = f"loss {loss:.6g} {unit}^2  E {math.exp(float(log_e)):.6g} Pa"
         if layout.viscoelastic:
             text += f"  tau {float(tau):.4g} s"
         return text
@@ -340,8 +383,8 @@ def _minimise(ctx: _Context, model: Model, theta, lower, upper, offset=None) -> 
                     trust_radius(model.layout, ctx.t_scale),
                     dof=ctx.n_points - model.layout.size, step_tolerance=s.step_tolerance,
                     max_iterations=s.max_iterations, say=lambda t: ctx.say("  " + t),
-                    describe=_describe(model.layout, model.fixed), offset=offset,
-                    noise_nm=s.noise_nm)
+                    describe=_describe(model.layout, model.fixed, ctx.data.unit),
+                    offset=offset, noise_nm=ctx.data.given_sigma())
 
 
 def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
@@ -390,7 +433,7 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
                                     fixed_fit.theta)
         # Noise-free (synthetic) data would ask for a numerical error of zero: no noise
         # is taken as smaller than the forward model's own resolution.
-        sigma2 = max(_sigma2(ctx, fixed_fit), _MODEL_RESOLUTION_NM**2)
+        sigma2 = max(_sigma2(ctx, fixed_fit), ctx.sigma2_floor)
         se = standard_errors(fixed_fit.jacobian, sigma2, free)
         passed = bool(np.all(np.abs(error) <= s.numerical_tolerance * se))
         out = ModelFit(name, layout, fixed, fixed_fit, n, lower, upper, model,
@@ -470,11 +513,11 @@ def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
     """
     levels = (n, _refined(n), _refined(_refined(n)))
     fine = []
-    for grid, rtol in ((ctx.grid(levels[1]), ctx.settings.rtol),
-                       (ctx.grid(levels[2]), ctx.settings.rtol),
-                       (wider(ctx.grid(n)), ctx.settings.rtol / 100.0)):
+    for grid, rtol, level in ((ctx.grid(levels[1]), ctx.settings.rtol, levels[1]),
+                              (ctx.grid(levels[2]), ctx.settings.rtol, levels[2]),
+                              (wider(ctx.grid(n)), ctx.settings.rtol / 100.0, n)):
         model = Model(ctx.experiment, layout, ctx.batch, fixed, grid, ctx.options(rtol),
-                      ctx.cache)
+                      ctx.cache, ctx.response_for(level))
         ctx.models.append(model)
         loss, res = model.residuals(raw.theta)
         if not math.isfinite(loss):
@@ -488,14 +531,14 @@ def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
     return c_spacing + c_domain, error + c_domain
 
 
-def _fit_viscous(ctx: _Context, layout: Layout, fixed, theta0, elastic: ModelFit | None,
-                 noise_free) -> ModelFit:
+def _fit_viscous(ctx: _Context, layout: Layout, fixed, theta0, elastic: ModelFit | None
+                 ) -> ModelFit:
     """Kelvin-Voigt from ``theta0``; when the optimum stays far above the noise, from the
     best of a few retardation times (decades around the data's time scale) as well."""
     correction = elastic.correction if elastic is not None else None
     result = _fit_checked(ctx, "kelvin-voigt", layout, fixed, theta0, correction)
     k = layout.index("tau_s")
-    if k is None or not _misfit(ctx, result, noise_free, need_estimate=False):
+    if k is None or not _misfit(ctx, result, need_estimate=False):
         return result
     taus = ctx.t_scale * 10.0 ** np.arange(-2.0, 2.5, 1.0)
     # The current optimum goes in the same batch: losses of one kind (uncorrected) compare.
@@ -506,7 +549,8 @@ def _fit_viscous(ctx: _Context, layout: Layout, fixed, theta0, elastic: ModelFit
     best = int(np.argmin(np.where(np.isfinite(losses), losses, np.inf)))
     ctx.say(f"  residuals above the noise: retardation times "
             f"{', '.join(f'{t:.3g}' for t in taus)} s give losses "
-            f"{', '.join(f'{x:.4g}' for x in losses[:-1])} (optimum {losses[-1]:.4g}) nm^2")
+            f"{', '.join(f'{x:.4g}' for x in losses[:-1])} (optimum {losses[-1]:.4g}) "
+            f"{ctx.data.unit}^2")
     if best == taus.size:
         return result
     ctx.say(f"  restarting from tau = {taus[best]:.3g} s")
@@ -515,21 +559,26 @@ def _fit_viscous(ctx: _Context, layout: Layout, fixed, theta0, elastic: ModelFit
 
 
 def _sigma2(ctx: _Context, mf_min: Minimum) -> float:
-    if ctx.settings.noise_nm is not None:
-        return ctx.settings.noise_nm**2
+    """The reference type's noise^2 in residual units: given, or from the residuals."""
+    given = ctx.data.given_sigma()
+    if given is not None:
+        return given**2
     return mf_min.loss / max(1, ctx.n_points - mf_min.theta.size)
 
 
 def _rms(ctx: _Context, mf: ModelFit) -> float:
+    """Residual rms over every point, in residual units (nm for profiles)."""
     return math.sqrt(mf.loss / ctx.n_points)
 
 
-def _misfit(ctx: _Context, mf: ModelFit, noise_free, need_estimate=True) -> bool:
-    """Residuals far above the noise estimated without the model (``misfit_ratio``)."""
-    if noise_free is None:
+def _misfit(ctx: _Context, mf: ModelFit, need_estimate=True) -> bool:
+    """Residuals of some data type far above its noise estimated without the model
+    (``_data.misfit``); without any such estimate, ``not need_estimate``."""
+    if all(t.noise_model_free is None for t in ctx.data.types):
         return not need_estimate
-    sigma, windows = noise_free
-    return _rms(ctx, mf) > unc.misfit_ratio(windows) * max(sigma, _MODEL_RESOLUTION_NM)
+    summary = _data.summaries(ctx.data, mf.minimum.residuals, ctx.batch, ctx.n_response,
+                              1.0)
+    return any(entry["misfit"] for entry in summary.values())
 
 
 def _likelihood_ratio(fits: dict, ctx: _Context) -> dict:
@@ -548,15 +597,12 @@ def _likelihood_ratio(fits: dict, ctx: _Context) -> dict:
 # --------------------------------------------------------------------------- summary
 
 
-def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict, noise_estimate
-               ) -> FitResult:
+def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
     s = ctx.settings
-    noise_free = None if noise_estimate is None else noise_estimate[0]
     mf = fits[headline]
     m = mf.minimum
     layout, fixed = mf.layout, mf.fixed
-    mask = ctx.batch.mask
-    keep = np.asarray(mask).reshape(-1) > 0
+    keep = ctx.point_mask > 0
     j = m.jacobian[keep]
     sigma2 = _sigma2(ctx, m)
     _, free = gauss_newton_step(m.jacobian, m.residuals, mf.lower, mf.upper, m.theta)
@@ -607,21 +653,24 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict, noise_estimat
         h00[run.name] = run.initial_gap_m * 1e9 + float(offsets[i])
         h00_se[run.name] = float(se[free_cols[i]]) if i in free_cols else 0.0
 
-    rms = _rms(ctx, mf)
-    misfit = _misfit(ctx, mf, noise_estimate)
-    if s.noise_nm is not None:
-        chi2 = rms**2 / s.noise_nm**2
-    elif noise_free is not None:
-        chi2 = (rms / noise_free) ** 2
-    else:
-        chi2 = float("nan")
-    if misfit:
-        warnings_.insert(0, f"MISFIT: residual rms {rms:.3g} nm is {rms / noise_free:.2g} x "
-                            f"the noise {noise_free:.3g} nm estimated without the model: a "
-                            "local minimum or a model that does not describe these data")
-    if noise_free is None:
-        warnings_.append("too few points per profile (< 7) to estimate the noise without "
-                         "the model: a misfit cannot be detected")
+    data = _data.summaries(ctx.data, m.residuals, ctx.batch, ctx.n_response, sigma2)
+    misfit = any(entry["misfit"] for entry in data.values())
+    chi2 = _data.chi2_per_point(ctx.data, m.residuals, ctx.batch, ctx.n_response)
+    for t in ctx.data.types:
+        entry, u = data[t.name], t.unit
+        if entry["misfit"]:
+            rms, free_noise = entry[f"residual_rms_{u}"], entry[f"noise_model_free_{u}"]
+            shown = u.replace("_per_", "/")
+            warnings_.insert(0, f"MISFIT: {t.name} residual rms {rms:.3g} {shown} is "
+                                f"{rms / free_noise:.2g} x the noise {free_noise:.3g} {shown} "
+                                "estimated without the model: a local minimum or a model "
+                                "that does not describe these data")
+        if t.noise_model_free is None:
+            where = {"profiles": "profile", "force": "force curve",
+                     "response": "frequency"}[t.name]
+            warnings_.append(f"too few points per {where} (< 7) to estimate the {t.name}' "
+                             "noise without the model: a misfit cannot be detected")
+    profiles = data.get("profiles", {})
     if mf.numerical_passed is False:
         warnings_.append("the numerical error could not be brought below "
                          f"{s.numerical_tolerance:g} standard errors within "
@@ -639,7 +688,8 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict, noise_estimat
         initial_gap_nm=h00, initial_gap_stderr_nm=h00_se,
         parameter_names=names,
         correlation=np.where(np.isfinite(corr), corr, np.nan).tolist(),
-        noise_nm=math.sqrt(sigma2), noise_model_free_nm=noise_free, residual_rms_nm=rms,
+        noise_nm=profiles.get("noise_nm"), noise_model_free_nm=profiles.get(
+            "noise_model_free_nm"), residual_rms_nm=profiles.get("residual_rms_nm"),
         chi2_per_dof=chi2, misfit=misfit,
         fits={name: _fit_summary(ctx, f) for name, f in fits.items()},
         likelihood_ratio=lr,
@@ -652,7 +702,7 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict, noise_estimat
         converged=converged, reason=reason, valid=converged and not misfit,
         warnings=warnings_, identifiability=ident,
         loss_history=[float(x) for x in m.history], wall_time_s=0.0, timing_s={},
-        settings=dataclasses.asdict(s),
+        settings=dataclasses.asdict(s), data=data,
     )
 
 
@@ -692,7 +742,10 @@ def _fit_summary(ctx: _Context, mf: ModelFit) -> dict:
     m = mf.minimum
     log_e, tau, _ = mf.layout.unpack(m.theta, mf.fixed, mf.layout.n_runs)
     e = math.exp(float(log_e))
-    out = {"E_Pa": e, "chi2_nm2": mf.loss, "residual_rms_nm": _rms(ctx, mf),
+    # In residual units: nm (profiles; other types weighed in nm of profile noise), or
+    # pN for force alone.
+    unit = ctx.data.unit
+    out = {"E_Pa": e, f"chi2_{unit}2": mf.loss, f"residual_rms_{unit}": _rms(ctx, mf),
            "numerical_check_passed": mf.numerical_passed,
            "chi2_from_other_models_correction": mf.estimated_loss is not None,
            "iterations": mf.iterations, "converged": m.converged, "grid_n": mf.grid_n}
@@ -726,7 +779,7 @@ def _scan_young_modulus(ctx: _Context) -> float:
     estimated), refined by a parabola through the best three; one batched call."""
     layout = Layout(True, False, "fixed_tau", (), len(ctx.runs))
     model = Model(ctx.experiment, layout, ctx.batch, (0.0, 0.0), ctx.grid(61),
-                  Tolerance(1e-4), ctx.cache)
+                  Tolerance(1e-4), ctx.cache, ctx.response_for(61))
     candidates = np.log(np.logspace(3, 9, 13))
     values = model.losses(candidates[:, None])
     if not np.any(np.isfinite(values)):
@@ -744,7 +797,7 @@ def _scan_young_modulus(ctx: _Context) -> float:
 
 def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float | None,
             initial_gaps_nm: dict | None = None, grid_n: int = 81, cache=None):
-    """Model solutions of every profiled run at the given parameters (for plots).
+    """Model solutions of every measured run at the given parameters (for plots).
 
     All runs in one compiled program (``ehdjax._batch.simulate_runs``; ``cache``, a
     folder, keeps it between processes) on the fit's grid of ``grid_n`` nodes. Returns
@@ -752,7 +805,9 @@ def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float
     """
     from ehdjax._batch import FilmSpec, run_parameters, simulate_runs
 
-    runs = [run for run in experiment.runs if run.t_s.size]
+    runs = [run for run in experiment.runs if run.has_data]
+    if not runs:
+        return {}
     grid = fit_grid(experiment, runs, grid_n)
     film = FilmSpec(layer=experiment.thickness_m is not None,
                     kelvin_voigt=solid_viscosity is not None)
@@ -762,8 +817,8 @@ def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float
         samplings.append(sampling_for(run, 1.0))
         rows.append(run_parameters(
             experiment.viscosity_Pa_s, experiment.radius_m, experiment.stiffness_N_per_m,
-            run.velocity_m_per_s, gap, run.motor_stop_s, float(samplings[-1].times[-1]),
-            young_modulus, experiment.poisson_ratio, experiment.thickness_m, solid_viscosity))
+            run.segments, gap, young_modulus, experiment.poisson_ratio,
+            experiment.thickness_m, solid_viscosity))
     sols = simulate_runs(film, rows, [s.times for s in samplings], grid, cache=cache)
     return {run.name: (s, sol, sol.gap_at(experiment.radius_m, s.time_index, s.r_m))
             for run, s, sol in zip(runs, samplings, sols)}

@@ -1,7 +1,9 @@
-"""The residual model: every profiled run solved at a parameter vector, as one program.
+"""The residual model: every measured run solved at a parameter vector, as one program.
 
-Residuals are ``h_model - h_measured`` in nm at every measured point of every run, one
-padded (R, P) array. Runs are padded to common shapes and solved one after the other by
+Residuals are ``h_model - h_measured`` at every measured profile point and
+``F_model - F_measured`` at every measured force of every run, one padded (R, P + Q)
+array, each data type multiplied by its weight (``Batch.weights``: residual units per m
+and per N, so that each type counts by its own noise; profiles alone are in nm). Runs are padded to common shapes and solved one after the other by
 ``lax.map`` inside one compiled function, so a fit compiles one program per (model,
 grid, tolerance), whatever its runs, and the persistent cache keeps it across processes.
 
@@ -37,10 +39,6 @@ from ehdjax._layout import run_sampling as sampling_for
 from ehdjax._sampling import gap_at_points
 
 from ._parameters import Layout
-
-# A run without a motor stop gets one far beyond any experiment (s).
-_NO_STOP_S = 1e12
-
 
 def wider(grid):
     """The grid continued outward to twice its r_max: the same nodes, then more cells of
@@ -95,52 +93,158 @@ class Apparatus(NamedTuple):
 
 
 class Batch(NamedTuple):
-    """Runs padded to common shapes; every field has a leading run axis."""
+    """Runs padded to common shapes; every field but ``weights`` has a leading run axis.
 
-    velocity: jax.Array  # (R,) m/s
+    A run's residuals are its P profile points, then its Q force points; a data type no
+    run has gets no columns (P or Q = 0)."""
+
     h00: jax.Array  # (R,) m, the starting estimate
-    t_stop: jax.Array  # (R,) s
+    schedule: jax.Array  # (R, 2, S): segment durations (s), then velocities (m/s)
     times: jax.Array  # (R, T) s
     time_index: jax.Array  # (R, P)
     r: jax.Array  # (R, P) m
     h: jax.Array  # (R, P) m
     mask: jax.Array  # (R, P) 1 for real points, 0 for padding
+    force_index: jax.Array  # (R, Q)
+    force: jax.Array  # (R, Q) N
+    force_mask: jax.Array  # (R, Q)
+    weights: jax.Array  # (2,): residual units per m (profiles) and per N (force)
+
+    @property
+    def point_mask(self) -> np.ndarray:
+        """(R * (P + Q),) 1 for the real points of the flat residual vector."""
+        return np.concatenate([np.asarray(self.mask), np.asarray(self.force_mask)],
+                              axis=1).reshape(-1)
+
+    @property
+    def n_profile_columns(self) -> int:
+        return int(self.mask.shape[1])
 
 
-def make_batch(runs) -> Batch:
-    """Pad the runs' save times and points to common lengths (padding is masked).
+def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
+    """Pad the runs' save times, motor programs and points to common lengths (padding is
+    masked). ``weights``: the residual units per metre of gap and per newton of force.
 
     Save times are padded as the commands pad theirs (``ehdjax._batch``: bucketed to a
     power of two, extra times inside the run's span), so that shapes, and with them the
     compiled programs, repeat across data sets.
     """
-    from ehdjax._batch import bucket_length, pad_times
+    from ehdjax._batch import bucket_length, pad_segments, pad_times, segment_length
 
     samplings = [sampling_for(run, 1.0) for run in runs]
     n_t = bucket_length(max(s.times.size for s in samplings))
-    n_p = bucket_length(max(s.r_m.size for s in samplings))
+    has_h, has_f = any(r.has_profiles for r in runs), any(r.has_force for r in runs)
+    n_p = bucket_length(max(s.r_m.size for s in samplings)) if has_h else 0
+    n_q = bucket_length(max(s.force_index.size for s in samplings)) if has_f else 0
+    n_s = segment_length(max(run.segments[0].size for run in runs))
     padded = []
     for run, s in zip(runs, samplings):
         if not s.times[-1] > 0:
-            raise ExperimentError(f"{run.profiles_path}: every profile is at t = 0; a fit "
-                                  "needs profiles after the motor started")
+            path = run.profiles_path or run.force_path
+            raise ExperimentError(f"{path}: every measurement is at t = 0; a fit needs "
+                                  "data after the motor started")
         padded.append(pad_times(s.times, n_t))
 
-    def pad(x, fill=0.0):
-        return np.concatenate([x, np.full(n_p - x.size, fill, dtype=x.dtype)])
+    def pad(x, n, fill=0.0):
+        x = np.asarray(x)
+        return np.concatenate([x, np.full(n - x.size, fill, dtype=x.dtype)])
 
+    def stack(rows):
+        return jnp.asarray(np.stack(rows))
+
+    profiled = [s.h_m.size > 0 for s in samplings]
     return Batch(
-        velocity=jnp.asarray([run.velocity_m_per_s for run in runs]),
         h00=jnp.asarray([run.initial_gap_m for run in runs]),
-        t_stop=jnp.asarray([_NO_STOP_S if run.motor_stop_s is None else run.motor_stop_s
-                            for run in runs]),
-        times=jnp.asarray(np.stack([t for t, _ in padded])),
-        time_index=jnp.asarray(np.stack([pad(keep[s.time_index], 0)
-                                         for s, (_, keep) in zip(samplings, padded)])),
-        r=jnp.asarray(np.stack([pad(s.r_m) for s in samplings])),
-        h=jnp.asarray(np.stack([pad(s.h_m) for s in samplings])),
-        mask=jnp.asarray(np.stack([pad(np.ones(s.r_m.size)) for s in samplings])),
+        schedule=stack([pad_segments(run.segments, n_s, s.times[-1])
+                        for run, s in zip(runs, samplings)]),
+        times=stack([t for t, _ in padded]),
+        time_index=stack([pad(keep[s.time_index] if p else [], n_p, 0).astype(np.int64)
+                          for s, (_, keep), p in zip(samplings, padded, profiled)]),
+        r=stack([pad(s.r_m if p else [], n_p) for s, p in zip(samplings, profiled)]),
+        h=stack([pad(s.h_m, n_p) for s in samplings]),
+        mask=stack([pad(np.ones(s.h_m.size), n_p) for s in samplings]),
+        force_index=stack([pad(keep[s.force_index], n_q, 0).astype(np.int64)
+                           for s, (_, keep) in zip(samplings, padded)]),
+        force=stack([pad(run.force_N, n_q) for run in runs]),
+        force_mask=stack([pad(np.ones(run.force_N.size), n_q) for run in runs]),
+        weights=jnp.asarray(weights, dtype=jnp.float64),
     )
+
+
+class ResponseData(NamedTuple):
+    """Measured dynamic-response points, traced: frequencies (K,) Hz, G' and G'' (K,) N/m,
+    and their weight (residual units per N/m). Their mean gaps are static
+    (``ResponseSpec``): the film's matrices are factored for them."""
+
+    frequencies: jax.Array
+    g_real: jax.Array
+    g_imag: jax.Array
+    weight: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class ResponseSpec:
+    """What a response term's program is built for (static): the K mean gaps (m), the
+    apparatus values the film's matrices depend on, and the response grid's nodes.
+
+    The response has its own grid (``ehdjax._response.default_response_grid``), refined
+    with the time-domain one (``for_grid``: 401 nodes beside 81), so that the numerical
+    check's refinements cover it too."""
+
+    gaps_m: tuple
+    radius_m: float
+    poisson: float
+    thickness_m: float | None
+    grid_n: int = 401
+
+    @staticmethod
+    def of(experiment, runs) -> "ResponseSpec | None":
+        gaps = tuple(float(d) for run in runs for d in run.response_D_m)
+        if not gaps:
+            return None
+        return ResponseSpec(gaps, float(experiment.radius_m), float(experiment.poisson_ratio),
+                            experiment.thickness_m)
+
+    def for_grid(self, n: int) -> "ResponseSpec":
+        """The response grid that goes with a time-domain grid of ``n`` nodes: 5 (n - 1)
+        + 1 nodes, so that halving the one's spacing halves the other's."""
+        return dataclasses.replace(self, grid_n=5 * (n - 1) + 1)
+
+    def model(self):
+        """The factored ``ehdjax.ResponseModel`` (numpy work at build time)."""
+        from ehdjax._response import default_response_grid
+
+        elastic = (ej.BondedLayer(1e6, self.poisson, self.thickness_m) if self.thickness_m
+                   else ej.HalfSpace(1e6, self.poisson))
+        template = ej.Scene(ej.Fluid(1.0), ej.Sphere(self.radius_m), ej.Drive(1.0, 1e-9, 1e-6),
+                            elastic)
+        return ej.response_model(template, np.asarray(self.gaps_m),
+                                 default_response_grid(self.grid_n))
+
+
+def response_data(runs, weight: float) -> ResponseData:
+    """The response runs' points, in ``ResponseSpec.of``'s order."""
+    g = np.concatenate([run.response_G for run in runs])
+    return ResponseData(jnp.asarray(np.concatenate([run.response_f_Hz for run in runs])),
+                        jnp.asarray(g.real), jnp.asarray(g.imag),
+                        jnp.asarray(weight, dtype=jnp.float64))
+
+
+def _response_residuals(structure: "Structure", viscoelastic: bool, spec: ResponseSpec):
+    """``g(apparatus, log_e, tau, resp) -> (2K,)``: (G*_model - G*_measured), real parts
+    then imaginary parts, in residual units."""
+    model = spec.model()
+
+    def g(app, log_e, tau, resp):
+        resp = ResponseData(*resp)
+        scene = ej.Scene(ej.Fluid(app.viscosity), ej.Sphere(app.radius),
+                         ej.Drive(1.0, 1e-9, 1e-6),
+                         structure.solid(app, jnp.exp(log_e), tau, viscoelastic))
+        big_g = model(scene, resp.frequencies)
+        return jnp.concatenate([jnp.real(big_g) - resp.g_real,
+                                jnp.imag(big_g) - resp.g_imag]) * resp.weight
+
+    return g
 
 
 class Tolerance(NamedTuple):
@@ -156,23 +260,32 @@ class Tolerance(NamedTuple):
 
 
 def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: Tolerance):
-    """``f(apparatus, log_e, tau, offset_nm, run) -> (res_nm (P,), ok)`` for one run."""
+    """``f(apparatus, log_e, tau, offset_nm, run, weights) -> (res (P + Q,), ok)`` for one
+    run: the profile residuals, then the force residuals, each in residual units."""
     options = tolerance.options()
 
-    def f(app, log_e, tau, offset, run):
-        v, h00, t_stop, times, idx, r, h, mask = run
+    def f(app, log_e, tau, offset, run, weights):
+        h00, schedule, times, idx, r, h, mask, f_idx, force, f_mask = run
         scene = ej.Scene(
             fluid=ej.Fluid(app.viscosity),
             sphere=ej.Sphere(app.radius),
-            drive=ej.Drive(app.stiffness, v, h00 + 1e-9 * offset, t_stop),
+            drive=ej.Drive(app.stiffness, initial_gap=h00 + 1e-9 * offset,
+                           schedule=ej.Schedule(schedule[0], schedule[1])),
             solid=structure.solid(app, jnp.exp(log_e), tau, viscoelastic),
         )
         sol = ej.simulate(scene, times, grid, options)
-        model = gap_at_points(sol, app.radius, idx, r)
+        gaps = gap_at_points(sol, app.radius, idx, r)
+        res = jnp.concatenate([(gaps - h) * weights[0] * mask,
+                               (sol.force[f_idx] - force) * weights[1] * f_mask])
         ok = sol.status == 0
-        return jnp.where(ok, (model - h) * 1e9 * mask, jnp.nan), ok
+        return jnp.where(ok, res, jnp.nan), ok
 
     return f
+
+
+def _per_run(batch: Batch):
+    """The fields of ``batch`` mapped over runs (all but the weights), in ``f``'s order."""
+    return tuple(batch)[:-1]
 
 
 def _finish(res, ok, jac=None):
@@ -186,57 +299,89 @@ def _finish(res, ok, jac=None):
     return out if jac is None else out + (jnp.where(good, jac, 0.0),)
 
 
-def _residual_program(structure: Structure, layout: Layout, grid, options):
-    """``(evaluate, losses)``, plain functions of (theta, batch, apparatus, fixed) with
-    batch and apparatus as tuples (what ``jax.export`` serialises)."""
+def _residual_program(structure: Structure, layout: Layout, grid, options, spec):
+    """``(evaluate, losses)``, plain functions of (theta, batch, apparatus, fixed, resp)
+    with batch, apparatus and resp as tuples (what ``jax.export`` serialises); an empty
+    batch (no time-domain run) or resp (no response run) contributes nothing."""
     f = _run_residuals(structure, layout.viscoelastic, grid, options)
+    g = None if spec is None else _response_residuals(structure, layout.viscoelastic, spec)
 
-    def residuals(theta, batch, app, fixed):
-        batch, app = Batch(*batch), Apparatus(*app)
-        log_e, tau, offsets = layout.unpack(theta, fixed, batch.velocity.shape[0])
-        return jax.lax.map(lambda a: f(app, log_e, tau, a[-1], a[:-1]),
-                           tuple(batch) + (offsets,))
+    def residuals(theta, batch, app, fixed, resp):
+        app = Apparatus(*app)
+        parts, ok = [], jnp.asarray(True)
+        log_e, tau, offsets = layout.unpack(theta, fixed, layout.n_runs)
+        if batch:
+            batch = Batch(*batch)
+            res, run_ok = jax.lax.map(
+                lambda a: f(app, log_e, tau, a[-1], a[:-1], batch.weights),
+                _per_run(batch) + (offsets,))
+            parts.append(res.reshape(-1))
+            ok = ok & jnp.all(run_ok)
+        if g is not None:
+            parts.append(g(app, log_e, tau, resp))
+        return jnp.concatenate(parts), ok
 
-    def evaluate(theta, batch, app, fixed):
-        return _finish(*residuals(theta, batch, app, fixed))
+    def evaluate(theta, batch, app, fixed, resp):
+        return _finish(*residuals(theta, batch, app, fixed, resp))
 
-    def losses(thetas, batch, app, fixed):
-        return jax.lax.map(lambda th: _finish(*residuals(th, batch, app, fixed))[0], thetas)
+    def losses(thetas, batch, app, fixed, resp):
+        return jax.lax.map(lambda th: _finish(*residuals(th, batch, app, fixed, resp))[0],
+                           thetas)
 
     return evaluate, losses
 
 
-def _jacobian_program(structure: Structure, layout: Layout, grid, options):
-    """``evaluate(theta, batch, apparatus, fixed) -> (loss, r, J)``, a plain function."""
+def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec):
+    """``evaluate(theta, batch, apparatus, fixed, resp) -> (loss, r, J)``."""
     f = _run_residuals(structure, layout.viscoelastic, grid, options)
+    g = None if spec is None else _response_residuals(structure, layout.viscoelastic, spec)
     n_material = layout.n_material
     onehot = np.zeros((layout.n_runs, len(layout.free_gap_runs)))
     for col, run_index in enumerate(layout.free_gap_runs):
         onehot[run_index, col] = 1.0
 
-    def evaluate(theta, batch, app, fixed):
-        batch, app = Batch(*batch), Apparatus(*app)
-        n_runs = batch.velocity.shape[0]
+    def evaluate(theta, batch, app, fixed, resp):
+        app = Apparatus(*app)
+        n_runs = layout.n_runs
         _, _, offsets = layout.unpack(theta, fixed, n_runs)
 
-        def one(args):
-            run, offset = args[:-1], args[-1]
+        def material(free):
+            full = jnp.concatenate([free, theta[n_material:]])
+            log_e, tau, _ = layout.unpack(full, fixed, n_runs)
+            return log_e, tau
 
-            def g(free, off):
-                full = jnp.concatenate([free, theta[n_material:]])
-                log_e, tau, _ = layout.unpack(full, fixed, n_runs)
-                res, ok = f(app, log_e, tau, off, run)
-                return res, (res, ok)
+        res_parts, jac_parts, ok = [], [], jnp.asarray(True)
+        if batch:
+            batch = Batch(*batch)
 
-            (j_mat, j_off), (res, ok) = jax.jacfwd(g, argnums=(0, 1), has_aux=True)(
-                theta[:n_material], offset)
-            return res, ok, j_mat, j_off
+            def one(args):
+                run, offset = args[:-1], args[-1]
 
-        res, ok, j_mat, j_off = jax.lax.map(one, tuple(batch) + (offsets,))
-        # Material columns, then one h00 column per free run (zero for the others).
-        j_gap = j_off[:, :, None] * jnp.asarray(onehot)[:, None, :]
-        jac = jnp.concatenate([j_mat, j_gap], axis=2).reshape(-1, theta.shape[0])
-        return _finish(res, ok, jac)
+                def h(free, off):
+                    log_e, tau = material(free)
+                    res, run_ok = f(app, log_e, tau, off, run, batch.weights)
+                    return res, (res, run_ok)
+
+                (j_mat, j_off), (res, run_ok) = jax.jacfwd(h, argnums=(0, 1), has_aux=True)(
+                    theta[:n_material], offset)
+                return res, run_ok, j_mat, j_off
+
+            res, run_ok, j_mat, j_off = jax.lax.map(one, _per_run(batch) + (offsets,))
+            # Material columns, then one h00 column per free run (zero for the others).
+            j_gap = j_off[:, :, None] * jnp.asarray(onehot)[:, None, :]
+            res_parts.append(res.reshape(-1))
+            jac_parts.append(jnp.concatenate([j_mat, j_gap], axis=2).reshape(-1, theta.shape[0]))
+            ok = ok & jnp.all(run_ok)
+        if g is not None:
+            def k(free):
+                r = g(app, *material(free), resp)
+                return r, r
+
+            j_mat, r = jax.jacfwd(k, has_aux=True)(theta[:n_material])
+            res_parts.append(r)
+            jac_parts.append(jnp.concatenate(
+                [j_mat, jnp.zeros((r.shape[0], theta.shape[0] - n_material))], axis=1))
+        return _finish(jnp.concatenate(res_parts), ok, jnp.concatenate(jac_parts))
 
     return evaluate
 
@@ -257,17 +402,18 @@ def _without_callbacks():
 _COMPILED: dict = {}
 
 
-def _compiled(kind: str, structure, layout, grid, options, args, cache):
+def _compiled(kind: str, structure, layout, grid, options, spec, args, cache):
     from ehdjax._exported import exported_jit
 
     shapes = tuple(jax.tree_util.tree_leaves(jax.tree_util.tree_map(
         lambda a: (tuple(a.shape), str(a.dtype)), args)))
-    key = (kind, structure, layout, grid, options, shapes, cache)
+    key = (kind, structure, layout, grid, options, spec, shapes, cache)
     if key not in _COMPILED:
         def make():
             if kind == "jacobian":
-                return _jacobian_program(structure, layout, grid, options)
-            return _residual_program(structure, layout, grid, options)[kind == "losses"]
+                return _jacobian_program(structure, layout, grid, options, spec)
+            return _residual_program(structure, layout, grid, options, spec)[
+                kind == "losses"]
 
         _COMPILED[key] = exported_jit(make, args, key[:-1], cache,
                                       sources=[Path(__file__).parent])
@@ -282,10 +428,13 @@ class Model:
     None. Calls run outside any trace and return numpy values.
     """
 
-    def __init__(self, experiment, layout: Layout, batch: Batch, fixed, grid, options,
-                 cache=None):
+    def __init__(self, experiment, layout: Layout, batch: Batch | None, fixed, grid, options,
+                 cache=None, response: tuple | None = None):
         self.experiment, self.layout, self.batch, self.grid, self.options = (
             experiment, layout, batch, grid, options)
+        # (ResponseSpec, ResponseData) of the response runs, or None
+        self.spec, self.response = (None, ()) if response is None else (
+            response[0], tuple(response[1]))
         self.structure = Structure(experiment.thickness_m is not None)
         self.apparatus = Apparatus.of(experiment)
         self.fixed = jnp.asarray(fixed, dtype=jnp.float64)
@@ -293,11 +442,12 @@ class Model:
         self.evaluation_times: list[float] = []
 
     def jacobian(self, theta):
-        """(loss nm^2, residuals (R*P,) nm, Jacobian (R*P, n_theta))."""
+        """(loss, residuals (R * (P + Q) + 2 K,), Jacobian (.., n_theta)), residual
+        units (nm for profiles)."""
         return self._call("jacobian", jnp.asarray(theta, dtype=jnp.float64))
 
     def residuals(self, theta):
-        """(loss nm^2, residuals (R*P,) nm)."""
+        """(loss, residuals (R * (P + Q) + 2 K,)), residual units."""
         return self._call("residuals", jnp.asarray(theta, dtype=jnp.float64))
 
     def losses(self, thetas):
@@ -306,12 +456,13 @@ class Model:
 
     def _call(self, kind, theta):
         start = time.perf_counter()
-        args = (theta, tuple(self.batch), tuple(self.apparatus), self.fixed)
+        batch = () if self.batch is None else tuple(self.batch)
+        args = (theta, batch, tuple(self.apparatus), self.fixed, self.response)
         # The whole program traces without host callbacks, so the persistent cache
         # can keep it (derivative rules are traced after simulate returns).
         with _without_callbacks():
             program = _compiled(kind, self.structure, self.layout, self.grid, self.options,
-                                args, self.cache)
+                                self.spec, args, self.cache)
             out = jax.block_until_ready(program(*args))
         self.evaluation_times.append(time.perf_counter() - start)
         out = out if isinstance(out, tuple) else (out,)

@@ -103,8 +103,10 @@ def bounds(layout: Layout, runs) -> tuple[np.ndarray, np.ndarray]:
 
 
 def time_scale(runs) -> float:
-    """The data's time resolution (s): the median spacing of distinct measured times."""
-    spacings = [np.diff(np.unique(run.t_s)) for run in runs if np.unique(run.t_s).size > 1]
+    """The data's time resolution (s): the median spacing of distinct measured times
+    (profiles and force)."""
+    times = [np.unique(np.concatenate([run.t_s, run.force_t_s])) for run in runs]
+    spacings = [np.diff(t) for t in times if t.size > 1]
     if not spacings:
         return 1.0
     return float(np.median(np.concatenate(spacings)))

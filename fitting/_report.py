@@ -17,16 +17,39 @@ def rigid_central_gap(experiment, run, initial_gap_m: float, times) -> np.ndarra
     from scipy.integrate import solve_ivp
 
     drag = 6.0 * np.pi * experiment.viscosity_Pa_s * experiment.radius_m**2
-    k, v, stop = experiment.stiffness_N_per_m, run.velocity_m_per_s, run.motor_stop_s
+    k = experiment.stiffness_N_per_m
+    durations, velocities = run.segments
+    ends = np.cumsum(durations)
 
     def rate(t, x):
-        travel = v * (t if stop is None else min(t, stop))
-        return -k * (x - initial_gap_m + travel) * x / drag
+        return -k * (x - initial_gap_m + motor_travel(durations, velocities, t)) * x / drag
 
     times = np.asarray(times, dtype=float)
-    sol = solve_ivp(rate, (0.0, float(times[-1])), [initial_gap_m], t_eval=times,
-                    method="LSODA", rtol=1e-9, atol=1e-15)
-    return sol.y[0]
+    # Step ends at the velocity's jumps, so LSODA never steps across one.
+    cuts = np.unique(np.concatenate([[0.0], ends[ends < times[-1]], [times[-1]]]))
+    out, x = np.empty(times.size), initial_gap_m
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        inside = (times >= a) & (times <= b)
+        sol = solve_ivp(rate, (a, b), [x], t_eval=times[inside], method="LSODA",
+                        rtol=1e-9, atol=1e-15, dense_output=True)
+        out[inside] = sol.y[0]
+        x = float(sol.sol(b)[0])
+    return out
+
+
+def motor_travel(durations, velocities, t) -> float:
+    """The motor's travel (m, approach positive) at time t (s) of a segment program."""
+    starts = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
+    return float(np.sum(velocities * np.clip(t - starts, 0.0, durations)))
+
+
+def rigid_force(experiment, run, initial_gap_m: float, times) -> tuple:
+    """Reynolds' rigid-sphere (central gap m, force N) at ``times``: the spring law
+    ``F = k (x0 - h00 + d(t))`` on ``rigid_central_gap``."""
+    x0 = rigid_central_gap(experiment, run, initial_gap_m, times)
+    durations, velocities = run.segments
+    travel = np.asarray([motor_travel(durations, velocities, t) for t in times])
+    return x0, experiment.stiffness_N_per_m * (x0 - initial_gap_m + travel)
 
 
 def _figure(width: float, height: float, columns: int = 1):
@@ -41,10 +64,93 @@ def _figure(width: float, height: float, columns: int = 1):
 
 
 def write_plots(out: Path, experiment, result, predictions) -> None:
-    """profiles.png, central_gap.png (with rigid Reynolds), residuals.png, loss.png."""
+    """profiles.png and residuals.png (runs with profiles), force.png (runs with force:
+    F(t), and F against the central gap, each beside Reynolds' rigid sphere),
+    central_gap.png (with rigid Reynolds), loss.png."""
+    runs = {run.name: run for run in experiment.runs}
+    profiled = [name for name in predictions if runs[name].has_profiles]
+    forced = [name for name in predictions if runs[name].has_force]
+    if profiled:
+        _plot_profiles(out, predictions, profiled)
+    if forced:
+        _plot_force(out, experiment, result, predictions, runs, forced)
+    responses = [run for run in experiment.runs if run.has_response]
+    if responses:
+        _plot_response(out, experiment, result, responses)
+    _plot_loss(out, result)
+    if not predictions:
+        return
+
+    fig, (ax,) = _figure(6.5, 4.5)
+    for k, name in enumerate(predictions):
+        s, sol, model = predictions[name]
+        run = runs[name]
+        if run.has_profiles:
+            centre = s.r_m == np.min(s.r_m)
+            ax.plot(s.times[s.time_index[centre]], s.h_m[centre] * 1e9, "o", ms=3,
+                    color=f"C{k}", label=f"{name} measured (r = {np.min(s.r_m) * 1e6:.3g} um)")
+        ax.plot(s.times, np.asarray(sol.h[:, 0]) * 1e9, "-", color=f"C{k}", label=f"{name} fit")
+        rigid = rigid_central_gap(experiment, run, result.initial_gap_nm[name] * 1e-9, s.times)
+        ax.plot(s.times, rigid * 1e9, "--", color=f"C{k}", lw=1,
+                label=f"{name} rigid (Reynolds)")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("central gap (nm)")
+    ax.legend(fontsize=7)
+    fig.savefig(out / "central_gap.png", dpi=110)
+
+
+def _plot_loss(out: Path, result) -> None:
+    fig, (ax,) = _figure(5, 3.5)
+    ax.semilogy(np.arange(len(result.loss_history)), result.loss_history, "o-")
+    ax.set_xlabel("iteration (headline fit, lowest loss so far)")
+    ax.set_ylabel(f"sum of squared residuals ({residual_unit(result)}^2)")
+    fig.savefig(out / "loss.png", dpi=110)
+
+
+def _plot_response(out: Path, experiment, result, runs) -> None:
+    """Measured and fitted G' and G'' against D on log axes, one colour per frequency,
+    with the rigid wall's G'' = 6 pi eta R^2 omega / D."""
+    import ehdjax as ej
+
+    eta_s = result.solid_viscosity_Pa_s if result.model == "kelvin-voigt" else None
+    fig, (ax,) = _figure(6.5, 4.5)
+    k = 0
+    for run in runs:
+        solid = ej.HalfSpace(result.young_modulus_Pa, experiment.poisson_ratio) if (
+            experiment.thickness_m is None) else ej.BondedLayer(
+            result.young_modulus_Pa, experiment.poisson_ratio, experiment.thickness_m)
+        if eta_s is not None:
+            solid = ej.KelvinVoigt(solid, eta_s)
+        scene = ej.Scene(ej.Fluid(experiment.viscosity_Pa_s), ej.Sphere(experiment.radius_m),
+                         ej.Drive(1.0, 1e-9, 1e-6), solid)
+        for f in np.unique(run.response_f_Hz):
+            sel = run.response_f_Hz == f
+            d = np.sort(run.response_D_m[sel])
+            dense = np.geomspace(d[0], d[-1], 60)
+            g = np.asarray(ej.response(scene, [f], dense).G)[0]
+            color = f"C{k % 10}"
+            k += 1
+            meas = run.response_G[sel]
+            dm = run.response_D_m[sel]
+            ax.loglog(dm * 1e9, np.abs(meas.real), "o", ms=3, color=color,
+                      label=f"{run.name} {f:g} Hz G' measured")
+            ax.loglog(dm * 1e9, np.abs(meas.imag), "s", ms=3, mfc="none", color=color,
+                      label="G'' measured")
+            ax.loglog(dense * 1e9, np.abs(g.real), "-", color=color, label="G' fit")
+            ax.loglog(dense * 1e9, np.abs(g.imag), "--", color=color, label="G'' fit")
+            rigid = 6 * np.pi * experiment.viscosity_Pa_s * experiment.radius_m**2 * (
+                2 * np.pi * f) / dense
+            ax.loglog(dense * 1e9, rigid, ":", color="grey", lw=1)
+    ax.set_xlabel("mean gap D (nm)")
+    ax.set_ylabel("|G'|, |G''| (N/m)")
+    ax.set_title("dynamic response (dotted: rigid wall G'')")
+    ax.legend(fontsize=6, ncol=2)
+    fig.savefig(out / "response.png", dpi=110)
+
+
+def _plot_profiles(out: Path, predictions, names) -> None:
     from matplotlib import colormaps
 
-    names = list(predictions)
     n = len(names)
     fig, axes = _figure(4.5 * n, 4, n)
     for ax, name in zip(axes, names):
@@ -63,23 +169,6 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
         ax.legend(fontsize=7)
     fig.savefig(out / "profiles.png", dpi=110)
 
-    runs = {run.name: run for run in experiment.runs}
-    fig, (ax,) = _figure(6.5, 4.5)
-    for k, name in enumerate(names):
-        s, sol, model = predictions[name]
-        run = runs[name]
-        centre = s.r_m == np.min(s.r_m)
-        ax.plot(s.times[s.time_index[centre]], s.h_m[centre] * 1e9, "o", ms=3, color=f"C{k}",
-                label=f"{name} measured (r = {np.min(s.r_m) * 1e6:.3g} um)")
-        ax.plot(s.times, np.asarray(sol.h[:, 0]) * 1e9, "-", color=f"C{k}", label=f"{name} fit")
-        rigid = rigid_central_gap(experiment, run, result.initial_gap_nm[name] * 1e-9, s.times)
-        ax.plot(s.times, rigid * 1e9, "--", color=f"C{k}", lw=1,
-                label=f"{name} rigid (Reynolds)")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("central gap (nm)")
-    ax.legend(fontsize=7)
-    fig.savefig(out / "central_gap.png", dpi=110)
-
     fig, axes = _figure(4.5 * n, 4, n)
     for ax, name in zip(axes, names):
         s, sol, model = predictions[name]
@@ -93,11 +182,37 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
         ax.set_ylabel("r (um)")
     fig.savefig(out / "residuals.png", dpi=110)
 
-    fig, (ax,) = _figure(5, 3.5)
-    ax.semilogy(np.arange(len(result.loss_history)), result.loss_history, "o-")
-    ax.set_xlabel("iteration (headline fit, lowest loss so far)")
-    ax.set_ylabel("sum of squared residuals (nm^2)")
-    fig.savefig(out / "loss.png", dpi=110)
+
+def _plot_force(out: Path, experiment, result, predictions, runs, names) -> None:
+    """Measured and fitted F(t); F against the model's central gap, with Reynolds' rigid
+    sphere on the same drive (its F against its own gap)."""
+    fig, (ax_t, ax_h) = _figure(10, 4.2, 2)
+    for k, name in enumerate(names):
+        s, sol, _ = predictions[name]
+        run, color = runs[name], f"C{k}"
+        t = s.times[s.force_index]
+        model_f = np.asarray(sol.force)[s.force_index]
+        valid = np.asarray(sol.valid)[s.force_index]
+        ax_t.plot(run.force_t_s, run.force_N * 1e9, ".", ms=2, color=color, alpha=0.5,
+                  label=f"{name} measured")
+        ax_t.plot(t[valid], model_f[valid] * 1e9, "-", color=color, label=f"{name} fit")
+        gap, rigid = rigid_force(experiment, run, result.initial_gap_nm[name] * 1e-9, s.times)
+        ax_t.plot(s.times, rigid * 1e9, "--", lw=1, color=color, label=f"{name} rigid")
+        centre = np.asarray(sol.h[:, 0])[s.force_index]
+        ax_h.plot(centre[valid] * 1e9, run.force_N[valid] * 1e9, ".", ms=2, color=color,
+                  alpha=0.5, label=f"{name} measured (at the fit's gap)")
+        ax_h.plot(centre[valid] * 1e9, model_f[valid] * 1e9, "-", color=color,
+                  label=f"{name} fit")
+        ax_h.plot(gap * 1e9, rigid * 1e9, "--", lw=1, color=color,
+                  label=f"{name} rigid (Reynolds)")
+    ax_t.set_xlabel("t (s)")
+    ax_t.set_ylabel("F (nN)")
+    ax_t.legend(fontsize=7)
+    ax_h.set_xscale("log")
+    ax_h.set_xlabel("central gap (nm)")
+    ax_h.set_ylabel("F (nN)")
+    ax_h.legend(fontsize=7)
+    fig.savefig(out / "force.png", dpi=110)
 
 
 def write_report(result, payload, plots: bool = True) -> str:
@@ -107,13 +222,18 @@ def write_report(result, payload, plots: bool = True) -> str:
         lines += ["**This is not a result**: " + summary(result).splitlines()[0]
                   .replace("NOT A RESULT: ", ""), ""]
     lines += ["```", summary(result), "```", ""]
-    lines += ["## Models", "", "| model | E (Pa) | eta_s (Pa s) | chi^2 (nm^2) | rms (nm) | grid N |",
-              "|---|---|---|---|---|---|"]
+    unit = residual_unit(result)
+    lines += ["## Models", "", f"| model | E (Pa) | eta_s (Pa s) | chi^2 ({unit}^2) | "
+              f"rms ({unit}) | grid N |", "|---|---|---|---|---|---|"]
     for name, f in result.fits.items():
         eta = f"{f['eta_s_Pa_s']:.4g}" if "eta_s_Pa_s" in f else "-"
         lines.append(f"| {name}{' (headline)' if name == result.model else ''} | "
-                     f"{f['E_Pa']:.6g} | {eta} | {f['chi2_nm2']:.6g} | "
-                     f"{f['residual_rms_nm']:.4g} | {f['grid_n']} |")
+                     f"{f['E_Pa']:.6g} | {eta} | {f[f'chi2_{unit}2']:.6g} | "
+                     f"{f[f'residual_rms_{unit}']:.4g} | {f['grid_n']} |")
+    if len(result.data) > 1:
+        lines += ["", f"Residual units: {unit} of {next(iter(result.data))}; each other "
+                      "type's residuals are weighed by the ratio of the noises estimated "
+                      "without the model."]
     lr = result.likelihood_ratio
     if "p_value" in lr:
         lines += ["", f"Likelihood-ratio test of tau = eta_s/E > 0: statistic {lr['statistic']:.4g}, "
@@ -127,11 +247,18 @@ def write_report(result, payload, plots: bool = True) -> str:
               "| parameter | numerical shift | its error |", "|---|---|---|"]
     for key, value in result.numerical_shift.items():
         lines.append(f"| {key} | {value:+.4g} | {abs(result.numerical_error.get(key, 0.0)):.2g} |")
-    noise = result.noise_model_free_nm
-    lines += ["", "## Noise", "",
-              f"- residual rms {result.residual_rms_nm:.4g} nm; noise estimated without the "
-              f"model {'unknown' if noise is None else f'{noise:.4g} nm'}; "
-              f"chi^2/dof = {result.chi2_per_dof:.4g}" + (" (misfit)" if result.misfit else ""),
+    lines += ["", "## Data and noise", "",
+              "| data | points | residual rms | noise (fit) | noise without the model | "
+              "misfit |", "|---|---|---|---|---|---|"]
+    for name, d in result.data.items():
+        u = _unit_of(d)
+        free = d[f"noise_model_free_{u}"]
+        lines.append(f"| {name} | {d['points']} | {d[f'residual_rms_{u}']:.4g} {_shown(u)} | "
+                     f"{d[f'noise_{u}']:.4g} {_shown(u)} | "
+                     f"{'unknown' if free is None else f'{free:.4g} {_shown(u)}'} | "
+                     f"{'yes' if d['misfit'] else 'no'} |")
+    lines += ["", f"- chi^2/dof = {result.chi2_per_dof:.4g}" + (
+                  " (misfit)" if result.misfit else ""),
               f"- points: {result.n_points}, free parameters: {result.n_parameters}",
               f"- {'converged' if result.converged else 'NOT converged'}: {result.reason}; "
               f"{result.iterations} iterations", f"- took {result.wall_time_s:.1f} s", ""]
@@ -146,8 +273,15 @@ def write_report(result, payload, plots: bool = True) -> str:
               "a correct model; the numerical error is checked against them (above)."]
     lines.append("")
     if plots:
-        lines += ["![profiles](profiles.png)", "![central gap](central_gap.png)",
-                  "![residuals](residuals.png)", "![loss](loss.png)"]
+        if "profiles" in result.data:
+            lines += ["![profiles](profiles.png)", "![residuals](residuals.png)"]
+        if "force" in result.data:
+            lines += ["![force](force.png)"]
+        if "profiles" in result.data or "force" in result.data:
+            lines += ["![central gap](central_gap.png)"]
+        if "response" in result.data:
+            lines += ["![response](response.png)"]
+        lines += ["![loss](loss.png)"]
     return "\n".join(lines) + "\n"
 
 
@@ -159,9 +293,12 @@ def summary(result) -> str:
         lines.append(f"NOT A RESULT: the fit did not converge ({result.reason})")
         tag = "  (not a result)"
     elif result.misfit:
-        lines.append(f"NOT A RESULT: residual rms {result.residual_rms_nm:.3g} nm against a "
-                     f"noise of {result.noise_model_free_nm:.3g} nm estimated without the "
-                     "model: a local minimum or a wrong model")
+        name, d = next((n, d) for n, d in result.data.items() if d["misfit"])
+        u = _unit_of(d)
+        lines.append(f"NOT A RESULT: {name} residual rms {d[f'residual_rms_{u}']:.3g} "
+                     f"{_shown(u)} against a noise of {d[f'noise_model_free_{u}']:.3g} "
+                     f"{_shown(u)} estimated without the model: a local minimum or a wrong "
+                     "model")
         tag = "  (not a result)"
     lines.append(f"model {result.model}" + _lr_text(result))
     e_info = result.identifiability.get("E", {})
@@ -181,10 +318,14 @@ def summary(result) -> str:
                      "eta_s not bounded by these data (no viscous signature supported)")
     for name, h in result.initial_gap_nm.items():
         lines.append(f"h00[{name}] = {h:.2f} +- {result.initial_gap_stderr_nm[name]:.2g} nm{tag}")
-    noise = (f"model-free noise {result.noise_model_free_nm:.3g} nm"
-             if result.noise_model_free_nm is not None else "model-free noise unknown")
-    lines.append(f"residual rms {result.residual_rms_nm:.3g} nm, {noise}, "
-                 f"chi2/dof {result.chi2_per_dof:.3g}")
+    for name, d in result.data.items():
+        u = _unit_of(d)
+        free = d[f"noise_model_free_{u}"]
+        noise = (f"model-free noise {free:.3g} {_shown(u)}" if free is not None
+                 else "model-free noise unknown")
+        lines.append(f"{name}: {d['points']} points, residual rms "
+                     f"{d[f'residual_rms_{u}']:.3g} {_shown(u)}, {noise}")
+    lines.append(f"chi2/dof {result.chi2_per_dof:.3g}")
     shift = result.numerical_shift.get("E_Pa", 0.0)
     check = {True: "checked", False: "ABOVE tolerance", None: "not checked"}[
         result.numerical_check_passed]
@@ -202,3 +343,21 @@ def _lr_text(result) -> str:
     verdict = "supported" if lr["viscous_supported"] else "not supported"
     forced = "; forced" if result.settings.get("model") != "auto" else ""
     return f" (viscous term {verdict}: likelihood-ratio p = {lr['p_value']:.3g}{forced})"
+
+
+def residual_unit(result) -> str:
+    """The unit of the fit's residuals: nm with profiles, else pN with force, else mN/m
+    (written mN_per_m) for G* alone."""
+    for name, unit in (("profiles", "nm"), ("force", "pN"), ("response", "mN_per_m")):
+        if name in result.data:
+            return unit
+    return "nm"
+
+
+def _shown(unit: str) -> str:
+    """A unit as printed ("N_per_m" in keys is N/m)."""
+    return unit.replace("_per_", "/")
+
+
+def _unit_of(entry: dict) -> str:
+    return next(u for u in ("nm", "N", "N_per_m") if f"residual_rms_{u}" in entry)

@@ -58,11 +58,53 @@ def model_free_noise(runs) -> tuple[float, int] | None:
     if not z:
         return None
     z = np.concatenate(z)
+    return _robust_scale(z), int(z.size)
+
+
+def model_free_force_noise(runs) -> tuple[float, int] | None:
+    """Noise (N) of the measured forces, estimated without the model, and the number of
+    windows: ``model_free_noise``'s estimator along t within each force curve (a cubic
+    over 7 consecutive samples follows the drainage force's rise; at the samples where a
+    drive's velocity steps, a few windows straddle a kink, which the robust scale and the
+    trimming discount). None when no curve has 7 points."""
+    z = []
+    for run in runs:
+        if run.force_t_s.size >= _NOISE_WINDOW:
+            z.append(_window_scores(run.force_t_s, run.force_N * 1e12))  # pN
+    if not z:
+        return None
+    sigma = _robust_scale(np.concatenate(z))
+    return sigma * 1e-12, int(sum(x.size for x in z))
+
+
+def model_free_response_noise(runs) -> tuple[float, int] | None:
+    """Noise (N/m) of measured G' and G'' (pooled), estimated without the model, and the
+    number of windows: ``model_free_noise``'s estimator along log D within each
+    frequency's G' and G'' (both vary smoothly over decades of D). None when no
+    frequency has 7 gaps."""
+    z = []
+    for run in runs:
+        for f in np.unique(run.response_f_Hz):
+            sel = run.response_f_Hz == f
+            if np.count_nonzero(sel) < _NOISE_WINDOW:
+                continue
+            order = np.argsort(run.response_D_m[sel])
+            x = np.log(run.response_D_m[sel][order])
+            g = run.response_G[sel][order]
+            z += [_window_scores(x, g.real * 1e3), _window_scores(x, g.imag * 1e3)]  # mN/m
+    if not z:
+        return None
+    return _robust_scale(np.concatenate(z)) * 1e-3, int(sum(x.size for x in z))
+
+
+def _robust_scale(z) -> float:
+    """The standard deviation of N(0, sigma^2) scores with a few outliers: a first scale
+    from the median |z|, then the truncation-corrected mean square within 3.5 of it."""
     rough = np.median(np.abs(z)) / 0.6744897501960817
     if rough == 0.0:
-        return 0.0, int(z.size)
+        return 0.0
     inside = z[np.abs(z) < _TRIM * rough]
-    return float(math.sqrt(np.mean(inside**2) / _TRIM_FACTOR)), int(z.size)
+    return float(math.sqrt(np.mean(inside**2) / _TRIM_FACTOR))
 
 
 def misfit_ratio(n_windows: int) -> float:

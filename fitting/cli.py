@@ -54,7 +54,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--young-modulus-start-Pa", type=positive_number, default=None)
     p.add_argument("--solid-viscosity-start-Pa-s", type=positive_number, default=None)
     p.add_argument("--noise-nm", type=positive_number, default=None,
-                   help="known measurement noise (default: estimated from residuals)")
+                   help="known noise of the profiles (default: estimated from residuals)")
+    p.add_argument("--force-noise-N", type=positive_number, default=None,
+                   help="known noise of the force curves, N (default: estimated without "
+                        "the model, to weigh force against profiles)")
+    p.add_argument("--response-noise-N-per-m", type=positive_number, default=None,
+                   help="known noise of measured G' and G'', N/m (default: estimated "
+                        "without the model)")
     p.add_argument("--grid-n", type=_count, default=None,
                    help="radial nodes of the first grid (default 81); the numerical check "
                         "refines it when needed")
@@ -106,6 +112,8 @@ def _settings(args):
         young_modulus_start=args.young_modulus_start_Pa,
         solid_viscosity_start=None if fixed_eta is not None else args.solid_viscosity_start_Pa_s,
         noise_nm=args.noise_nm,
+        force_noise_N=args.force_noise_N,
+        response_noise_N_per_m=args.response_noise_N_per_m,
         numerical_check=not args.no_numerical_check,
         max_iterations=args.max_iterations,
         **extra,
@@ -127,18 +135,28 @@ def _run(args) -> int:
         experiment = load_experiment(path)
     except (ExperimentError, OutputExistsError) as err:
         raise UsageError(str(err)) from None
-    if not any(run.t_s.size for run in experiment.runs):
-        raise UsageError(f"{path}: no run has a profiles file to fit")
+    for run in experiment.runs:
+        if not (run.has_data or run.has_response):
+            raise UsageError(f"{path}: [[run]] #{run.index}: has neither profiles nor force "
+                             "to fit (give profiles = \"...csv\" or force = \"...csv\", "
+                             "or remove the run)")
 
     from ._fit import fit, predict
 
     say = (lambda text: None) if args.quiet else (
         lambda text: print(text, file=sys.stderr, flush=True))
-    say(f"fitting {path} ({sum(r.t_s.size for r in experiment.runs)} points, "
-        f"{len(experiment.runs)} runs)")
+    counts = [f"{sum(r.t_s.size for r in experiment.runs)} profile points"]
+    if any(r.has_force for r in experiment.runs):
+        counts.append(f"{sum(r.force_N.size for r in experiment.runs)} force points")
+    if any(r.has_response for r in experiment.runs):
+        counts.append(f"{sum(r.response_G.size for r in experiment.runs)} G* points")
+    say(f"fitting {path} ({', '.join(counts)}, {len(experiment.runs)} runs)")
     from ehdjax._config import cache_dir
 
-    result = fit(experiment, settings, progress=say, cache=cache_dir())
+    try:
+        result = fit(experiment, settings, progress=say, cache=cache_dir())
+    except ExperimentError as err:
+        raise UsageError(str(err)) from None
     payload = _payload(result, path)
     try:
         with atomic_output(args.out, args.force) as tmp:
@@ -164,6 +182,8 @@ def _run(args) -> int:
 
 
 def _payload(result, path) -> dict:
+    from ._report import residual_unit
+
     lr = result.likelihood_ratio
     d = {
         "experiment": str(path),
@@ -185,6 +205,7 @@ def _payload(result, path) -> dict:
         "noise_nm": result.noise_nm,
         "noise_model_free_nm": result.noise_model_free_nm,
         "residual_rms_nm": result.residual_rms_nm,
+        "data": result.data,
         "misfit": result.misfit,
         "grid_n": result.grid_n,
         "numerical_shift": result.numerical_shift,
@@ -197,7 +218,7 @@ def _payload(result, path) -> dict:
         "converged": result.converged,
         "stop_reason": result.reason,
         "warnings": result.warnings,
-        "loss_history_nm2": result.loss_history,
+        f"loss_history_{residual_unit(result)}2": result.loss_history,
         "wall_time_s": result.wall_time_s,
         "timing_s": result.timing_s,
         "settings": result.settings,

@@ -71,8 +71,11 @@ def test_one_program_equals_separate_solves(tmp_path):
     grid = ej.make_grid(n=41)
     runs = [dict(velocity=137e-9, initial_gap=2.5e-6, stop=None, ts=np.linspace(0, 30, 7)),
             dict(velocity=355e-9, initial_gap=2.4e-6, stop=12.0, ts=np.linspace(0, 20, 11))]
-    rows = [_batch.run_parameters(0.2, 0.0175, 165.3, r["velocity"], r["initial_gap"],
-                                  r["stop"], r["ts"][-1], 1.08e6, 0.5) for r in runs]
+    # every motor is a schedule in the program (an approach to its stop or end is one
+    # segment); the run by run reference uses the approach-and-stop drive
+    rows = [_batch.run_parameters(
+        0.2, 0.0175, 165.3, ([r["ts"][-1] if r["stop"] is None else r["stop"]],
+                             [r["velocity"]]), r["initial_gap"], 1.08e6, 0.5) for r in runs]
     film = _batch.FilmSpec(layer=False, kelvin_voigt=False)
     cache = tmp_path / "cache"
     first = _batch.simulate_runs(film, rows, [r["ts"] for r in runs], grid, cache=cache)
@@ -102,7 +105,7 @@ def test_one_program_for_a_viscoelastic_layer():
     # takes as an argument: the Kelvin-Voigt layer must match its separate solve too.
     grid = ej.layer_grid(33, 330e-6 / np.sqrt(2 * 0.0175 * 2.5e-6))
     ts = np.linspace(0.0, 20.0, 9)
-    row = _batch.run_parameters(0.2, 0.0175, 165.3, 137e-9, 2.5e-6, None, 20.0, 1.08e6,
+    row = _batch.run_parameters(0.2, 0.0175, 165.3, ([20.0], [137e-9]), 2.5e-6, 1.08e6,
                                 0.5, 330e-6, 1.5e5)
     (one,) = _batch.simulate_runs(_batch.FilmSpec(layer=True, kelvin_voigt=True), [row],
                                   [ts], grid)
@@ -111,3 +114,22 @@ def test_one_program_for_a_viscoelastic_layer():
     assert one.finished and int(one.num_steps) == int(ref.num_steps)
     assert np.max(np.abs(one.h - np.asarray(ref.h))) < 1e-15  # m
     assert np.max(np.abs(one.w - np.asarray(ref.w))) < 1e-15
+
+
+def test_schedules_of_different_lengths_in_one_program():
+    # An approach-hold-retract program beside a one-segment approach: the shorter is
+    # padded with holds past its end, which must change nothing against its own solve.
+    grid = ej.make_grid(n=41)
+    programs = [([20.0, 5.0, 20.0], [137e-9, 0.0, -137e-9]), ([30.0], [355e-9])]
+    times = [np.linspace(0.0, 45.0, 10), np.linspace(0.0, 30.0, 6)]
+    rows = [_batch.run_parameters(0.2, 0.0175, 165.3, seg, 2.5e-6, 1.08e6, 0.5)
+            for seg in programs]
+    sols = _batch.simulate_runs(_batch.FilmSpec(layer=False, kelvin_voigt=False), rows,
+                                times, grid)
+    for seg, ts, one in zip(programs, times, sols):
+        scene = ej.Scene(ej.Fluid(0.2), ej.Sphere(0.0175),
+                         ej.Drive(165.3, initial_gap=2.5e-6, schedule=ej.Schedule(*seg)),
+                         ej.HalfSpace(1.08e6, 0.5))
+        ref = ej.simulate(scene, ts, grid)
+        assert one.finished and int(one.num_steps) == int(ref.num_steps)
+        assert np.max(np.abs(one.h - np.asarray(ref.h))) < 1e-15  # m: round-off

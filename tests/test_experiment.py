@@ -335,7 +335,7 @@ def test_poisson_ratio_out_of_range(tmp_path, value):
 
 def test_run_without_profiles_or_duration(tmp_path):
     toml = EXAMPLE_TOML + "\n[[run]]\nvelocity_nm_per_s = 50\ninitial_gap_nm = 3000\n"
-    with raises("experiment.toml: [[run]] #3: has neither profiles nor duration_s"):
+    with raises("experiment.toml: [[run]] #3: has neither data (profiles, force) nor duration_s"):
         ex.load_experiment(write_experiment(tmp_path, toml))
 
 
@@ -400,8 +400,8 @@ def test_misplaced_key_warns_with_its_table(tmp_path):
 
 def test_duration_before_last_measurement(tmp_path):
     toml = edit(EXAMPLE_TOML, 'profiles = "v69.csv"', 'profiles = "v69.csv"\nduration_s = 2')
-    with raises("experiment.toml: [[run]] #1: duration_s = 2 ends before",
-                "the last measured time t_s = 3"):
+    with raises("experiment.toml: [[run]] #1: the run ends at 2 s (duration_s or the "
+                "schedule), before the last measured time t_s = 3"):
         ex.load_experiment(write_experiment(tmp_path, toml))
 
 

@@ -1,6 +1,6 @@
 """Make the fit tests' data: independent of the fit's discretisation (no inverse crime).
 
-    python tests/data/make_fit_data.py        # writes tests/data/fit/<case>/
+    python tests/data/make_fit_data.py [CASE ...]   # writes tests/data/fit/<case>/
 
 Each case is solved on a grid of 501 nodes (over 4x the fit's default) to
 r_max = 20 sqrt(2 R h00) (the fit uses 10, or 4x its core), at rtol = atol = 1e-9, and
@@ -81,8 +81,8 @@ def _times_and_radii(run):
     return times, radii
 
 
-def write_case(folder: Path, name: str, case: dict) -> None:
-    """Solve one case at converged resolution and write its experiment, CSVs and truth."""
+def _solver():
+    """ehdjax in float64 on one thread: (ehdjax, jax.numpy, gap_at_points)."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     os.environ.setdefault("PJRT_NPROC", "1")
     import jax
@@ -93,7 +93,11 @@ def write_case(folder: Path, name: str, case: dict) -> None:
     import ehdjax as ej
     from ehdjax._sampling import gap_at_points
 
-    folder.mkdir(parents=True, exist_ok=True)
+    return ej, jnp, gap_at_points
+
+
+def _film_and_head(ej, name: str, case: dict):
+    """The case's film, the experiment file's head (apparatus tables) and its truth."""
     app = case["apparatus"]
     elastic = ej.HalfSpace(case["E"], app["poisson"])
     solid = ej.KelvinVoigt(elastic, case["eta_s"]) if case["eta_s"] > 0 else elastic
@@ -102,7 +106,15 @@ def write_case(folder: Path, name: str, case: dict) -> None:
             f"radius_m = {app['radius']}", "[spring]",
             f"stiffness_N_per_m = {app['stiffness']}", "[film]",
             f"poisson_ratio = {app['poisson']}", ""]
-    truth = {"E_Pa": case["E"], "eta_s_Pa_s": case["eta_s"], "h00_nm": {}}
+    return solid, toml, {"E_Pa": case["E"], "eta_s_Pa_s": case["eta_s"], "h00_nm": {}}
+
+
+def write_case(folder: Path, name: str, case: dict) -> None:
+    """Solve one case at converged resolution and write its experiment, CSVs and truth."""
+    ej, jnp, gap_at_points = _solver()
+    folder.mkdir(parents=True, exist_ok=True)
+    app = case["apparatus"]
+    solid, toml, truth = _film_and_head(ej, name, case)
     for k, run in enumerate(case["runs"]):
         times, radii = _times_and_radii(run)
         length = np.sqrt(2 * app["radius"] * run["h00"] * 1e-9)
@@ -137,9 +149,140 @@ def write_case(folder: Path, name: str, case: dict) -> None:
     (folder / "truth.json").write_text(json.dumps(truth, indent=2) + "\n")
 
 
+# Force curves. A colloidal probe on an AFM cantilever (10 um sphere, 0.5 N/m lever, an
+# oil of 0.1 Pa s, a 200 kPa Kelvin-Voigt film with tau = 2 ms), approach-hold-retract
+# programs sampled at 2 kHz (the second run's times jittered); and an SFA run of the
+# soft elastic film whose force is recorded beside its profiles.
+AFM = {"viscosity": 0.1, "radius": 10e-6, "stiffness": 0.5, "poisson": 0.5}
+FORCE_CASES = {
+    "afm_force_kv": dict(apparatus=AFM, E=2e5, eta_s=400.0, runs=[
+        dict(h00=2000.0, schedule=[[0.09, 20000.0], [0.02, 0.0], [0.05, -20000.0]],
+             rate_hz=2000.0, jitter=None, profiles=None),
+        dict(h00=2200.0, schedule=[[0.30, 6500.0], [0.05, 0.0], [0.10, -6500.0]],
+             rate_hz=1000.0, jitter=7, profiles=None),
+    ]),
+    "soft_elastic_force": dict(apparatus=PAPER, E=1e6, eta_s=0.0, runs=[
+        dict(h00=2400.0, schedule=[[50.0, 200.0]], rate_hz=10.0, jitter=None,
+             profiles=("regular", 2.5, 200.0, 8.0)),
+    ]),
+}
+
+
+def write_force_case(folder: Path, name: str, case: dict) -> None:
+    """Like ``write_case``, for runs on a schedule with a force curve (and profiles)."""
+    ej, jnp, gap_at_points = _solver()
+    folder.mkdir(parents=True, exist_ok=True)
+    app = case["apparatus"]
+    solid, toml, truth = _film_and_head(ej, name, case)
+    for k, run in enumerate(case["runs"]):
+        total = sum(d for d, _ in run["schedule"])
+        f_times = np.arange(1.0 / run["rate_hz"], total + 1e-12, 1.0 / run["rate_hz"])
+        if run["jitter"] is not None:  # irregular sampling: +-30 % of the period
+            rng = np.random.default_rng(run["jitter"])
+            f_times = f_times + rng.uniform(-0.3, 0.3, f_times.size) / run["rate_hz"]
+            f_times = np.round(f_times[(f_times > 0) & (f_times <= total)], 7)
+        p_times, radii = (np.zeros(0), [])
+        if run["profiles"] is not None:
+            p_times, radii = _times_and_radii(dict(t_end=total, sampling=run["profiles"]))
+        times = np.unique(np.concatenate([f_times, p_times]))
+        length = np.sqrt(2 * app["radius"] * run["h00"] * 1e-9)
+        travel = np.max(np.cumsum([d * v for d, v in run["schedule"]])) * 1e-9
+        rim = np.sqrt(app["radius"] * travel / 2.0)
+        r_end = max([float(np.max(r)) for r in radii] + [0.0]) * 1e-6
+        sched = ej.Schedule.of([[d, v * 1e-9] for d, v in run["schedule"]])
+        scene = ej.Scene(ej.Fluid(app["viscosity"]), ej.Sphere(app["radius"]),
+                         ej.Drive(app["stiffness"], initial_gap=run["h00"] * 1e-9,
+                                  schedule=sched), solid)
+        f_idx = np.searchsorted(times, f_times)
+        if radii:
+            ti = np.concatenate([np.full(r.size, np.searchsorted(times, t))
+                                 for t, r in zip(p_times, radii)])
+            rr = np.concatenate(radii) * 1e-6
+        forces, gaps = [], []
+        for n in GRID_NS:
+            grid = ej.make_grid(n=n, r_max=R_MAX,
+                                r_core=max(1.5, 1.2 * r_end / length, 1.2 * rim / length))
+            sol = ej.simulate(scene, times, grid, ej.SolverOptions(rtol=RTOL, atol=RTOL))
+            assert sol.finished, sol.message
+            forces.append(np.asarray(sol.force)[f_idx])
+            if radii:
+                gaps.append(np.asarray(gap_at_points(sol, app["radius"], jnp.asarray(ti),
+                                                     jnp.asarray(rr))))
+        force = forces[1] + (forces[1] - forces[0]) / 3.0
+        run_name = f"run{k}"
+        with open(folder / f"{run_name}.force.csv", "w") as fh:
+            fh.write("t_s,F_N\n")
+            for t, f in zip(f_times, force):
+                fh.write(f"{t:.9g},{f:.9e}\n")
+        toml += ["[[run]]", "schedule = [" + ", ".join(
+            f"[{d!r}, {v!r}]" for d, v in run["schedule"]) + "]",
+                 f'force = "{run_name}.force.csv"']
+        if radii:
+            h = gaps[1] + (gaps[1] - gaps[0]) / 3.0
+            with open(folder / f"{run_name}.csv", "w") as fh:
+                fh.write("t_s,r_um,h_nm\n")
+                for t, r, hh in zip(times[ti], rr * 1e6, h * 1e9):
+                    fh.write(f"{t:.6g},{r:.6g},{hh:.6f}\n")
+            toml.append(f'profiles = "{run_name}.csv"')
+        toml.append("")
+        truth["h00_nm"][run_name] = run["h00"]
+        print(f"{name}/{run_name}: {force.size} forces, peak {np.max(force):.4g} N, "
+              f"min {np.min(force):.4g} N, {int(sol.num_steps)} steps, least central gap "
+              f"{float(np.nanmin(sol.h[:, 0])) * 1e9:.1f} nm, peak strain "
+              f"{float(ej.peak_strain(sol)):.3g}; the extrapolation moved the force by up to "
+              f"{np.max(np.abs(forces[1] - forces[0])) / 3:.3g} N", flush=True)
+    (folder / "experiment.toml").write_text("\n".join(toml))
+    (folder / "truth.json").write_text(json.dumps(truth, indent=2) + "\n")
+
+
+# A dynamic SFA's G*(f, D): a 3 mm sphere in a 0.05 Pa s liquid oscillated at 10, 40 and
+# 160 Hz over a 2 MPa Kelvin-Voigt film (tau = 1 ms), 96 gaps from 0.3 to 30 um per
+# frequency (crossover D_c ~ 7 um at 40 Hz). Solved on response grids of 801 and 1601
+# nodes (the fit's is 401) and extrapolated (second order).
+RESPONSE_CASE = dict(apparatus={"viscosity": 0.05, "radius": 3e-3, "stiffness": 100.0,
+                                "poisson": 0.5}, E=2e6, eta_s=2000.0,
+                     frequencies=(10.0, 40.0, 160.0), gaps_nm=(300.0, 30000.0), n_gaps=96)
+
+
+def write_response_case(folder: Path, name: str, case: dict) -> None:
+    """G*(f, D) at converged resolution, noise-free, as a ``response`` run."""
+    ej, _, _ = _solver()
+    from ehdjax._response import default_response_grid
+
+    folder.mkdir(parents=True, exist_ok=True)
+    app = case["apparatus"]
+    solid, toml, truth = _film_and_head(ej, name, case)
+    scene = ej.Scene(ej.Fluid(app["viscosity"]), ej.Sphere(app["radius"]),
+                     ej.Drive(app["stiffness"], 1e-9, 1e-6), solid)
+    gaps = np.geomspace(*case["gaps_nm"], case["n_gaps"]) * 1e-9
+    g = [np.asarray(ej.response(scene, case["frequencies"], gaps,
+                                default_response_grid(n)).G) for n in (801, 1601)]
+    best = g[1] + (g[1] - g[0]) / 3.0
+    with open(folder / "g.csv", "w") as fh:
+        fh.write("f_Hz,D_nm,G_real_N_per_m,G_imag_N_per_m\n")
+        for i, f in enumerate(case["frequencies"]):
+            for d, z in zip(gaps, best[i]):
+                fh.write(f"{f:g},{d * 1e9:.9g},{z.real:.9e},{z.imag:.9e}\n")
+    toml += ["[[run]]", 'response = "g.csv"', ""]
+    (folder / "experiment.toml").write_text("\n".join(toml))
+    (folder / "truth.json").write_text(json.dumps(truth, indent=2) + "\n")
+    print(f"{name}: {best.size} points, |G*| {np.min(np.abs(best)):.3g}..{np.max(np.abs(best)):.3g} "
+          f"N/m; the extrapolation moved G* by up to "
+          f"{np.max(np.abs(g[1] - g[0]) / np.abs(g[1])) / 3:.2e} of |G*|", flush=True)
+
+
 def main() -> None:
+    import sys
+
+    only = set(sys.argv[1:])
     for name, case in CASES.items():
-        write_case(HERE / name, name, case)
+        if not only or name in only:
+            write_case(HERE / name, name, case)
+    for name, case in FORCE_CASES.items():
+        if not only or name in only:
+            write_force_case(HERE / name, name, case)
+    if not only or "response_kv" in only:
+        write_response_case(HERE / "response_kv", "response_kv", RESPONSE_CASE)
 
 
 if __name__ == "__main__":
