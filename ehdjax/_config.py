@@ -20,10 +20,15 @@ class Float32Error(RuntimeError):
 
 
 def require_x64() -> None:
-    """Raise a clear error unless JAX runs in float64."""
-    import jax.numpy as jnp
+    """Raise a clear error unless JAX runs in float64.
 
-    if jnp.zeros(()).dtype != jnp.float64:
+    Asks for the dtype JAX gives a float64 request (float32 unless x64 is on) instead of
+    making an array: that would compile and run a program, 40 ms of a warm command.
+    """
+    import jax
+    import numpy as np
+
+    if jax.dtypes.canonicalize_dtype(np.float64) != np.float64:
         raise Float32Error(
             "ehdjax needs float64: the gap spans nanometres to millimetres and the system "
             "is stiff. Turn it on before using JAX: "
@@ -56,6 +61,14 @@ def configure_for_cli(prog: str = "ehdjax") -> None:
     (``equinox._config``), hence "before equinox is imported". With it, the traced
     programs hold no host callbacks, so JAX's persistent cache stores them; library users
     who did not set it get the same through ``_integrate._checks_without_callbacks``.
+
+    The persistent cache keeps every compiled program, however quickly it compiled
+    (``jax_persistent_cache_min_compile_time_secs=0``): a command runs dozens of small
+    ones eagerly (the fit's optimiser and error bars in ``jax.numpy``), each about 16 ms
+    to compile and a few to load; with a 0.5 s threshold every process compiled them
+    again (84 in a warm ``fit-modulus --example``). A warm ``fit-modulus --example
+    --no-plots`` went from 16.7 s to 8.8 s with this alone (medians of 5 interleaved
+    runs on a shared 2-core machine, ``benchmarks/bench_startup.py --commands``).
     """
     install_one_line_warnings(prog)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -69,7 +82,7 @@ def configure_for_cli(prog: str = "ehdjax") -> None:
         try:
             os.makedirs(cache, exist_ok=True)
             jax.config.update("jax_compilation_cache_dir", cache)
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         except OSError:
             pass  # an unwritable home only costs compile time
 
