@@ -67,8 +67,9 @@ def configure_for_cli(prog: str = "ehdjax") -> None:
     ones eagerly (the fit's optimiser and error bars in ``jax.numpy``), each about 16 ms
     to compile and a few to load; with a 0.5 s threshold every process compiled them
     again (84 in a warm ``fit-modulus --example``). A warm ``fit-modulus --example
-    --no-plots`` went from 16.7 s to 8.8 s with this alone (medians of 5 interleaved
-    runs on a shared 2-core machine, ``benchmarks/bench_startup.py --commands``).
+    --no-plots`` went from 9.3 s to 7.5 s with this alone (medians of 3 interleaved
+    whole-process runs from two copies of the tree with their own caches, on the
+    project's shared 2-core machine).
     """
     install_one_line_warnings(prog)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
