@@ -1,4 +1,5 @@
-"""Fast subset of the stress matrix (benchmarks/stress.py): the corners that once failed."""
+"""Fast subset of the stress matrix (benchmarks/stress.py): the SFA corners that once
+failed, and three AFM-scale checks (approach-hold-retract schedules)."""
 
 import numpy as np
 import pytest
@@ -111,3 +112,91 @@ def test_relaxation_after_motor_stop():
     assert np.all(np.diff(h0[ts > 100]) < 0)
     force = np.asarray(sol.force)
     assert force[-1] < force[np.searchsorted(ts, 8e-6 / 137e-9)]  # the spring unloads
+
+
+# ----------------------------------------------------------------- colloidal-probe AFM
+# The AFM section of benchmarks/stress.py in small: its base scene (R 10 um, k 0.5 N/m,
+# eta 0.1 Pa s, E 200 kPa, V 20 um/s, h00 2 um; approach 0.09 s, hold 0.02 s, retract
+# 0.05 s) and two of its corners. All three share one compiled program: the same grid
+# (the 41-node GRID above, which has experiment_grid's core 1.5 and r_max 10 for these
+# scenes), the default options, a 3-segment schedule and the same 641 saves (4 kHz).
+AFM_TS = np.linspace(0.0, 0.16, 641)
+
+
+def _afm_scene(R=10e-6, k=0.5, eta=0.1, E=2e5, V=20e-6, h00=2e-6):
+    schedule = ej.Schedule.of([[0.09, V], [0.02, 0.0], [0.05, -V]])
+    return ej.Scene(ej.Fluid(eta), ej.Sphere(R),
+                    ej.Drive(k, initial_gap=h00, schedule=schedule), ej.HalfSpace(E, 0.5))
+
+
+def _volume_mismatch(scene, sol, grid=GRID):
+    """As benchmarks/stress.py: max |volume change inside r_max - time integral of the
+    boundary flux (trapezoid on the saves)| / max |volume change|."""
+    import jax
+    import jax.numpy as jnp
+
+    from ehdjax import _lubrication as lub
+    from ehdjax._integrate import build_dynamics
+
+    _, scales = build_dynamics(scene, grid)
+    h = np.asarray(sol.h) / float(scales.gap)
+    p = np.asarray(sol.p) / float(scales.pressure)
+    t = np.asarray(sol.ts) / float(scales.time)
+    vol = h @ grid.cell_area
+    flux = np.asarray(jax.vmap(lambda a, b: lub.boundary_flux(grid, a, b))(
+        jnp.asarray(h), jnp.asarray(p)))
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * (flux[1:] + flux[:-1]) * np.diff(t))])
+    change = vol - vol[0]
+    return float(np.max(np.abs(change - integral)) / np.max(np.abs(change)))
+
+
+def test_afm_water_on_hydrogel_approach_retract_conserves_volume():
+    # Water (1 mPa s) on a 1 kPa hydrogel with a 0.01 N/m lever: the softest AFM corner.
+    # It must finish with every field finite, suck (p < 0) on the retract, and keep the
+    # fluid volume: nearly all the fluid the sphere displaces leaves through r_max, so a
+    # wrong boundary flux or fields inconsistent with the dynamics break the balance by
+    # O(1). What remains is the trapezoid rule on the saves: 6.3e-4 measured here on 641
+    # saves, 1.7e-3 on 321 and 2.3e-4 on 1281 (it falls ~3x per halving of the spacing),
+    # and the same 2.3e-4 at rtol 1e-8, so not the solver's. 2e-3 is 3x that.
+    scene = _afm_scene(eta=1e-3, E=1e3, k=0.01)
+    sol = _run(scene, AFM_TS)
+    assert sol.finished, sol.message
+    for name in ("h", "p", "w", "force"):
+        assert np.all(np.isfinite(np.asarray(getattr(sol, name)))), name
+    assert float(np.min(np.asarray(sol.p))) < 0.0  # suction on the retract
+    assert _volume_mismatch(scene, sol) < 2e-3
+
+
+def test_afm_base_scene_matches_its_converged_reference():
+    # Against h(0, t) of the converged reference of the stress matrix's base AFM case
+    # (the experiment_grid for it, 241 nodes, refined 4x to 961, rtol = atol = 1e-9),
+    # at 1 ms saves through the approach, hold and retract. This 41-node grid is off by
+    # its O(dr^2) error: 0.31 nm at most (start of the retract), 0.14 nm on 61 nodes,
+    # 0.077 nm on 81 (falling as 1/N^2); the time-stepping part at the default rtol is
+    # below 1e-4 nm. 0.6 nm (0.3 % of the 200 nm minimum gap) is twice that; a lever
+    # compliance off by 2 % (the 40 nm lag at the end of the approach), or a segment end
+    # off by 0.05 ms (1 nm of travel at 20 um/s), fails it.
+    ref_ms = np.array([30, 60, 90, 100, 110, 116, 120, 135, 160])
+    ref_nm = np.array([1406.284, 811.321, 240.389, 200.559, 200.009, 280.432, 370.247,
+                       685.964, 1192.419])
+    sol = _run(_afm_scene(), AFM_TS)
+    assert sol.finished, sol.message
+    h0 = np.asarray(sol.h[:, 0])[4 * ref_ms] * 1e9  # AFM_TS is 0.25 ms apart
+    assert np.max(np.abs(h0 - ref_nm)) < 0.6, h0 - ref_nm
+
+
+def test_afm_retract_suction_matches_reynolds_drag():
+    # Silicone oil (1 Pa s) on a 10 MPa film with a 10 N/m lever: the film deflects by
+    # ~2 nm of a >= 280 nm gap, so the force must be Reynolds' rigid drag on the sphere's
+    # own motion, F = -6 pi eta R^2 (dx0/dt) / x0: positive (repulsive) on the approach,
+    # negative (suction) on the retract. Measured within 1.3 % through both (the film's
+    # flattening, w/h ~ 0.6 %, and the central difference of x0 on the saves make it);
+    # 3 % bounds it, while a sign slip of the retract or a wrong eta/R scaling is O(1).
+    scene = _afm_scene(eta=1.0, E=1e7, k=10.0)
+    sol = _run(scene, AFM_TS)
+    assert sol.finished, sol.message
+    ts, x0, force = AFM_TS, np.asarray(sol.x0), np.asarray(sol.force)
+    reynolds = -6 * np.pi * 1.0 * (10e-6) ** 2 * np.gradient(x0, ts) / x0
+    moving = ((ts > 0.01) & (ts < 0.085)) | ((ts > 0.115) & (ts < 0.155))
+    assert np.all(force[(ts > 0.115) & (ts < 0.155)] < 0)
+    assert np.max(np.abs(force[moving] / reynolds[moving] - 1)) < 0.03
