@@ -62,14 +62,11 @@ def configure_for_cli(prog: str = "ehdjax") -> None:
     programs hold no host callbacks, so JAX's persistent cache stores them; library users
     who did not set it get the same through ``_integrate._checks_without_callbacks``.
 
-    The persistent cache keeps every compiled program, however quickly it compiled
-    (``jax_persistent_cache_min_compile_time_secs=0``): a command runs dozens of small
-    ones eagerly (the fit's optimiser and error bars in ``jax.numpy``), each about 16 ms
-    to compile and a few to load; with a 0.5 s threshold every process compiled them
-    again (84 in a warm ``fit-modulus --example``). A warm ``fit-modulus --example
-    --no-plots`` went from 9.3 s to 7.5 s with this alone (medians of 3 interleaved
-    whole-process runs from two copies of the tree with their own caches, on the
-    project's shared 2-core machine).
+    The persistent cache keeps programs that took 0.5 s or more to compile. A threshold
+    of 0 (every small eagerly run program cached too) made a warm ``fit-modulus
+    --example --no-plots`` 9.3 s -> 7.5 s here, but a test process compiling under it
+    crashed inside XLA (a segmentation fault at a null address in
+    ``backend_compile_and_load``), so it is not taken until that is understood.
     """
     install_one_line_warnings(prog)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -83,7 +80,7 @@ def configure_for_cli(prog: str = "ehdjax") -> None:
         try:
             os.makedirs(cache, exist_ok=True)
             jax.config.update("jax_compilation_cache_dir", cache)
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
         except OSError:
             pass  # an unwritable home only costs compile time
 
