@@ -429,7 +429,7 @@ AFM_NOTES = """### What the AFM section shows
 
 - **Inside the AFM ranges the defaults work.** Every run whose program stops short of
   the film (the base program leaves 0.2 um of motor travel) finishes in 100-384 steps
-  (10-23 % rejected; the step limit is 20 000), 0.3-1.9 s, and its h(0) is within
+  (10-23 % rejected; the step limit is 20 000), 0.1-1.1 s, and its h(0) is within
   0.093 nm of the converged reference (0.024 % of its min gap; E = 1 kPa is the worst),
   almost all of it the grid's: the time-stepping part is at most 0.003 nm. The solver
   keeps the fluid volume to 2e-4 or better (dense column). No start-up transient shows:
@@ -443,9 +443,10 @@ AFM_NOTES = """### What the AFM section shows
 - **Small strain fails before the solver does**: E = 1 kPa reaches a surface slope of
   8.5 %, eta = 1 Pa s 1.1 %, every pressed run 11-15 %; `simulate` warns. At h00 / R =
   0.2-0.4 the paraboloid is also no sphere over most of the domain (r_max =
-  10 sqrt(2 R h00) = 6.3 R for R = 10 um): up to 29 % (R = 10 um) and 44 % (R = 5 um) of
-  the force comes from r > R early in the approach, where the gap is still ~h00. These
-  are the model's limits, shared by the reference: no grid or tolerance changes them.
+  10 sqrt(2 R h00) = 6.3 R for R = 10 um): at some point of the run 28-29 % of the force
+  comes from r > R at R = 10 um (67 % on the 1 kPa film, whose deflection spreads the
+  pressure), 44 % at R = 5 um, 8 % at R = 50 um. These are the model's limits, shared
+  by the reference: no grid or tolerance changes them.
 - **Pressing past h00 (a force curve to a setpoint) is where the defaults fail**, and the
   cause is the grid at the dimple's rim, never the time stepping (its part is 1e-4 nm):
   - 10 MPa, 10 N/m: the rim neck narrows to 3 core cells (cells of L / 96 = 66 nm at
@@ -456,15 +457,16 @@ AFM_NOTES = """### What the AFM section shows
     by the neck's width, which shrinks with the gap.
   - The 1 nm floor: in water (1 mPa s) the film drains fast enough that the continuum
     gap really falls below 1 nm (the reference stops too, at t = 0.1237 s), so the run
-    stops at t = 0.1201 s, 3.6 ms early on the default grid (the rim again), and the
-    hold and the whole retract are lost (NaN saves; status 1).
+    stops at t = 0.1201 s, 3.6 ms early on the default grid (the rim again: 7 cells
+    across the neck, its min gap 20 % low just before the stop), and the hold and the
+    whole retract are lost (NaN saves; status 1).
   - Cavitation: the 10 MPa retract pulls the pressure down to -1.07 MPa, ten times below
     -1 atm; a real liquid cavitates near -0.1 MPa, which the model does not have, so its
     retract suction force is unphysical there. Nothing in `simulate` warns of it.
-  - 200 kPa (the base film): the min gap is within 1 % (14.36 against 14.47 nm at
-    t = 0.15 s), but h(0) is off by 0.65 nm (6.9 % of the 9.85 nm min gap, 0.7 % of h(0)
-    then) at the pull-off, t = 0.174 s, when the gap jumps from 16 to 97 nm in 4 ms;
-    0.12 nm on 481 nodes."""
+  - 200 kPa (the base film): while pressed the min gap is within 0.8 % (14.36 against
+    14.47 nm at t = 0.15 s), but at the pull-off (t = 0.173-0.174 s), when the gap jumps
+    from 16 to 97 nm in 4 ms, h(0) and the min gap are off by 0.65 and 0.47 nm (5-7 % of
+    the 9.85 nm min gap, 0.7 % of h(0) then); 0.12 nm on 481 nodes."""
 
 
 def write_markdown(sfa_rows, afm_rows, path, grid_n, total):
