@@ -85,6 +85,7 @@ def test_drive_csv_with_wrong_columns_names_the_file(tmp_path):
 
 
 def _afm_experiment(tmp_path, extra=""):
+    pytest.importorskip("afmformats")  # the optional extra: pip install -e '.[afm]'
     target = tmp_path / "curve.jpk-force"
     target.write_bytes(AFM_FILE.read_bytes())
     (tmp_path / "exp.toml").write_text(HEAD + '[[run]]\nafm = "curve.jpk-force"\n' + extra)
