@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import ehdjax as ej
 from ehdjax._experiment import ExperimentError, load_experiment
 from ehdjax._trajectory import record_noise, simplify
 
@@ -50,8 +49,8 @@ def test_a_record_starting_late_holds_before_its_first_sample():
 
 
 def test_drive_csv_runs_as_its_schedule(tmp_path):
-    # A noise-free record of the ramps gives exactly those three segments, so the run
-    # simulates as the schedule would.
+    # A noise-free record of the ramps gives exactly those three segments (to round-off):
+    # the run's drive is that schedule.
     t, x = _ramps(0.0)
     lines = ["t_s,travel_nm"] + [f"{float(a)!r},{float(b) * 1e9!r}" for a, b in zip(t, x)]
     (tmp_path / "drive.csv").write_text("\n".join(lines) + "\n")
