@@ -19,7 +19,7 @@ import math
 import os
 import sys
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -50,9 +50,14 @@ FORCE_COLUMNS = ("t_s", "F_N")
 DRIVE_COLUMNS = ("t_s", "travel_nm")
 #: Header of a dynamic-response CSV: frequency (Hz), mean gap (nm), G' and G'' (N/m).
 RESPONSE_COLUMNS = ("f_Hz", "D_nm", "G_real_N_per_m", "G_imag_N_per_m")
-# Without afm_max_force_N, an AFM curve is fitted up to this fraction of its largest
-# force: the hydrodynamic approach, before contact mechanics take over.
-_AFM_DEFAULT_FORCE_FRACTION = 0.25
+# A force fitted until the model's minimum gap reaches a floor starts from the samples
+# before this fraction of the largest force (the hydrodynamic approach, before contact);
+# the fit then moves the cut to where its model reaches the floor.
+_START_FORCE_FRACTION = 0.25
+#: The model's minimum-gap floor (m), ``SolverOptions.min_gap_m``'s default: an AFM curve
+#: is fitted until the model's gap reaches it unless ``afm_max_force_N`` or
+#: ``fit_until_gap_nm`` says otherwise.
+MODEL_GAP_FLOOR_M = 1e-9
 
 # Points whose time stamps differ by less than this belong to the same frame.
 _SAME_FRAME_S = 1e-9
@@ -67,7 +72,7 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "film": ("poisson_ratio", "thickness_um"),
     "run": ("velocity_nm_per_s", "profiles", "initial_gap_nm", "motor_stop_s", "duration_s",
             "schedule", "force", "drive", "afm", "afm_segment", "afm_index",
-            "afm_max_force_N", "afm_force_offset_N", "response"),
+            "afm_max_force_N", "afm_force_offset_N", "fit_until_gap_nm", "response"),
 }
 _HOME_TABLE = {key: table for table, keys in _TABLE_KEYS.items() for key in keys}
 _REQUIRED_KEYS = {"fluid": "viscosity_Pa_s", "sphere": "radius_m",
@@ -123,6 +128,13 @@ class Run:
     response_D_m: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
     response_G: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=complex))
     response_path: Path | None = None
+    # The force fitted until the model's minimum gap falls to ``force_until_gap_m`` (m;
+    # None: every sample in ``force_t_s``). Then ``force_t_s``/``force_N`` hold the samples
+    # of the current cut and ``force_all_t_s``/``force_all_N`` every candidate sample;
+    # the fit moves the cut to where its fitted model reaches that gap (``cut_force``).
+    force_until_gap_m: float | None = None
+    force_all_t_s: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
+    force_all_N: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
 
     @property
     def has_profiles(self) -> bool:
@@ -166,6 +178,13 @@ class Run:
             return arr[:, 0].copy(), arr[:, 1].copy()
         end = self.t_end_s if self.motor_stop_s is None else self.motor_stop_s
         return np.asarray([float(end)]), np.asarray([self.velocity_m_per_s])
+
+    def cut_force(self, samples: int) -> "Run":
+        """This run with its force fitted over the first ``samples`` candidates (a run
+        with ``force_until_gap_m``)."""
+        samples = int(min(max(samples, 0), self.force_all_t_s.size))
+        return replace(self, force_t_s=_frozen(self.force_all_t_s[:samples]),
+                                   force_N=_frozen(self.force_all_N[:samples]))
 
     @property
     def max_approach_m(self) -> float:
@@ -454,9 +473,15 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
     if profiles_path is not None:
         t_s, r_m, h_m = _read_profiles(profiles_path, radius_m)
         _check_duration_covers(end, t_s, where, "profiles")
+    until, force_all_t, force_all_n = None, force_t, force_n
     if force_path is not None:
-        force_t, force_n = _read_force(force_path)
-        _check_duration_covers(end, force_t, where, "force")
+        force_all_t, force_all_n = _read_force(force_path)
+        _check_duration_covers(end, force_all_t, where, "force")
+        until, start = _gap_cut(table, where, force_all_n, None)
+        force_t, force_n = _frozen(force_all_t[:start]), _frozen(force_all_n[:start])
+    elif "fit_until_gap_nm" in table:
+        raise ExperimentError(f"{where}: fit_until_gap_nm cuts a force curve, and this run "
+                              "has none (give force = \"...csv\", or remove the key)")
     # Named after its data file ("run1.csv", or "run1.force.csv": run1).
     name = (profiles_path.stem if profiles_path is not None
             else force_path.stem.removesuffix(".force") if force_path is not None
@@ -490,6 +515,9 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
         force_path=force_path,
         drive_path=drive_path,
         drive_deviation_m=deviation,
+        force_until_gap_m=until,
+        force_all_t_s=force_all_t if until is not None else _frozen(np.zeros(0)),
+        force_all_N=force_all_n if until is not None else _frozen(np.zeros(0)),
     )
     _warn_slow_drive(run, where)
     if motor_stop is not None and motor_stop >= run.t_end_s:
@@ -560,8 +588,9 @@ def _check_increasing(t: np.ndarray, numbers, path: Path, what: str) -> None:
 def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float,
                    viscosity: float, stiffness: float | None) -> Run:
     """A run read from an AFM instrument file (``ehdjax._afm``): its force is the data, its
-    recorded height the drive (reduced to a schedule), fitted up to ``afm_max_force_N``
-    (default: a quarter of the segment's largest force) before contact."""
+    recorded height the drive (reduced to a schedule). The force is fitted up to the first
+    sample above ``afm_max_force_N`` if given, and until the model's minimum gap falls to
+    ``fit_until_gap_nm`` (default without a force limit: the model's floor, 1 nm)."""
     from ._afm import AfmError, read_afm_curve
     from ._trajectory import simplify
 
@@ -581,20 +610,23 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
     limit = _number(table, "afm_max_force_N", f"{where}: ", positive=True)
     offset = _number(table, "afm_force_offset_N", f"{where}: ") or 0.0
     f = np.asarray(curve.force_N) - offset  # the baseline, as the user sets it
-    if limit is None:
-        limit = _AFM_DEFAULT_FORCE_FRACTION * float(np.max(f))
-    above = np.flatnonzero(f > limit)
-    end = int(above[0]) if above.size else f.size
-    if end < 8:
-        raise ExperimentError(f"{where}: afm_max_force_N = {limit:g} leaves {end} samples "
-                              "before contact; a fit needs more (raise the limit)")
+    end = f.size
+    if limit is not None:
+        above = np.flatnonzero(f > limit)
+        end = int(above[0]) if above.size else f.size
+        if end < 8:
+            raise ExperimentError(f"{where}: afm_max_force_N = {limit:g} leaves {end} samples "
+                                  "before contact; a fit needs more (raise the limit)")
     t0 = float(curve.t_s[0])
     t = np.asarray(curve.t_s[:end]) - t0
     height = curve.travel_measured_m if curve.travel_measured_m is not None else curve.travel_m
     pairs, deviation = simplify(t, np.asarray(height[:end]))
     schedule = _as_schedule(pairs, path)
+    # Without a force limit, the fit goes on until the model's own gap floor.
+    until, start = _gap_cut(table, where, f[:end],
+                            None if limit is not None else MODEL_GAP_FLOOR_M)
+    force_t, force_n = _frozen(t[:start]), _frozen(f[:start])
     gap_nm = _number(table, "initial_gap_nm", f"{where}: ", positive=True)
-    force_t, force_n = _frozen(t), _frozen(f[:end])
     if gap_nm is not None:
         gap_m, given = gap_nm / 1e9, True
     else:
@@ -610,7 +642,31 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
                t_s=_frozen(np.zeros(0)), r_m=_frozen(np.zeros(0)), h_m=_frozen(np.zeros(0)),
                initial_gap_m=gap_m, initial_gap_given=given, motor_stop_s=None,
                duration_s=None, profiles_path=None, schedule=schedule, force_t_s=force_t,
-               force_N=force_n, force_path=path, drive_path=path, drive_deviation_m=deviation)
+               force_N=force_n, force_path=path, drive_path=path, drive_deviation_m=deviation,
+               force_until_gap_m=until,
+               force_all_t_s=_frozen(t if until is not None else np.zeros(0)),
+               force_all_N=_frozen(f[:end] if until is not None else np.zeros(0)))
+
+
+def _gap_cut(table: Mapping[str, Any], where: str, force_n: np.ndarray,
+             default_m: float | None) -> tuple[float | None, int]:
+    """``(until_gap_m, start)``: the model gap (m) down to which the force is fitted
+    (``fit_until_gap_nm``, else ``default_m``; None: every sample), and the samples of the
+    fit's first pass: those before the force first passes a quarter of its largest value."""
+    gap_nm = _number(table, "fit_until_gap_nm", f"{where}: ", positive=True)
+    until = gap_nm / 1e9 if gap_nm is not None else default_m
+    if until is None:
+        return None, force_n.size
+    if until < MODEL_GAP_FLOOR_M * (1 - 1e-12):
+        raise ExperimentError(
+            f"{where}: fit_until_gap_nm = {gap_nm:g} is below the model's minimum-gap floor "
+            f"of {MODEL_GAP_FLOOR_M * 1e9:g} nm, where its runs stop")
+    above = np.flatnonzero(force_n > _START_FORCE_FRACTION * float(np.max(force_n)))
+    start = int(above[0]) if above.size else force_n.size
+    if start < 8:
+        raise ExperimentError(f"{where}: only {start} force samples come before a quarter of "
+                              "the largest force; a fit needs more")
+    return until, start
 
 
 def _schedule(table: Mapping[str, Any], where: str) -> tuple[tuple[float, float], ...] | None:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections import Counter
 from typing import Callable
 
 import numpy as np
@@ -196,6 +197,10 @@ class FitResult:
     # Per data type ("profiles", "force"): points, the fit's noise, the noise estimated
     # without the model, the residual rms (each in the type's unit: nm, N), misfit.
     data: dict = dataclasses.field(default_factory=dict)
+    # Per force curve fitted until the model's gap (``Run.force_until_gap_m``): that gap,
+    # the samples fitted of those given, the last one's time and force, where the fitted
+    # model reaches the gap, and how many fits it took (``_ForceCuts.report``).
+    force_cuts: dict = dataclasses.field(default_factory=dict)
 
 
 class _Context:
@@ -224,6 +229,10 @@ class _Context:
         if response_runs:  # a retardation time is resolved against the highest frequency
             f_max = max(float(np.max(run.response_f_Hz)) for run in response_runs)
             self.t_scale = min(self.t_scale if runs else np.inf, 1.0 / (2 * np.pi * f_max))
+        # A force fitted until the model's gap reaches g ends there, so that the fit's
+        # steps near the cut do not run into the floor, the floor drops to g / 10.
+        cuts = [run.force_until_gap_m for run in runs if run.force_until_gap_m is not None]
+        self.min_gap_m = 0.1 * min(cuts) if cuts else 1e-9
         self.timing: dict = {}
         self.models: list[Model] = []
         self._grids: dict = {}
@@ -242,7 +251,7 @@ class _Context:
         return self.response[0].for_grid(n), self.response[1]
 
     def options(self, rtol: float) -> Tolerance:
-        return Tolerance(rtol, self.settings.unroll_stages)
+        return Tolerance(rtol, self.settings.unroll_stages, self.min_gap_m)
 
     def model(self, layout: Layout, fixed, n: int, rtol: float | None = None) -> Model:
         m = Model(self.experiment, layout, self.batch, fixed, self.grid(n),
@@ -278,6 +287,29 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     require_x64()
     started = time.perf_counter()
     say = progress or (lambda text: None)
+    result, timing = _fit_pass(experiment, settings, say, cache)
+    cuts = _ForceCuts(experiment)
+    while (cuts.active and math.isfinite(result.young_modulus_Pa)
+           and cuts.move(_model_cuts(experiment, result, cache), say)):
+        experiment = cuts.apply(experiment, result)
+        again, more = _fit_pass(experiment, cuts.restart(settings, result), say, cache)
+        timing = [timing[0] + more[0], timing[1] + more[1]]
+        result = again
+    if cuts.active:
+        result.force_cuts = cuts.report(experiment)
+        result.warnings.extend(cuts.warnings)
+        result.settings = dataclasses.asdict(settings)
+    result.wall_time_s = time.perf_counter() - started
+    merged, evaluations = timing
+    result.timing_s = dict(merged, evaluations=len(evaluations),
+                           evaluation_median_s=float(np.median(evaluations)) if evaluations
+                           else None)
+    return result
+
+
+def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache):
+    """One fit of the experiment's data as they are cut: (result, [timing dict,
+    evaluation times])."""
     for run in experiment.runs:
         if not (run.has_data or run.has_response):
             raise ExperimentError(
@@ -339,12 +371,145 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
                                  if "p_value" in lr else ""))
     with ctx.timed("bounds"):
         result = _summarise(ctx, fits, headline, lr)
-    result.wall_time_s = time.perf_counter() - started
-    evaluations = [t for m in ctx.models for t in m.evaluation_times]
-    result.timing_s = dict(ctx.timing, evaluations=len(evaluations),
-                           evaluation_median_s=float(np.median(evaluations)) if evaluations
-                           else None)
-    return result
+    return result, [Counter(ctx.timing), [t for m in ctx.models for t in m.evaluation_times]]
+
+
+# The fit moves a force curve's cut to its model's gap at most this often.
+_MAX_CUT_PASSES = 3
+
+
+class _ForceCuts:
+    """Force curves fitted until the model's minimum gap falls to a floor
+    (``Run.force_until_gap_m``): the samples used move with the fitted parameters, so
+    the fit alternates between fitting a fixed set of samples and moving the cut to where
+    the fitted model reaches the floor, until the cut stays (within 1 % of the samples,
+    or 2) or ``_MAX_CUT_PASSES`` moves."""
+
+    def __init__(self, experiment: Experiment):
+        self.runs = {run.name: run for run in experiment.runs
+                     if run.force_until_gap_m is not None}
+        self.passes = 1
+        self.stopped: dict = {}  # run name -> the model's stop time (s), or None
+        self.warnings: list = []
+
+    @property
+    def active(self) -> bool:
+        return bool(self.runs)
+
+    def move(self, counts: dict, say) -> bool:
+        """Take the fitted model's cuts ``{name: (samples, t_stop or None, status)}``;
+        True when any moved enough to fit again."""
+        moved = []
+        for name, (n_new, t_stop, status) in counts.items():
+            run = self.runs[name]
+            n_old = run.force_t_s.size
+            self.stopped[name] = t_stop
+            if status not in (0, 1):
+                self.warnings.append(
+                    f"run {name}: the fitted model could not be solved over the whole force "
+                    "curve to find where its gap reaches "
+                    f"{run.force_until_gap_m * 1e9:g} nm; the fit keeps its first "
+                    f"{n_old} samples")
+                continue
+            if n_new < 8:
+                self.warnings.append(
+                    f"run {name}: the fitted model's gap reaches "
+                    f"{run.force_until_gap_m * 1e9:g} nm after {n_new} samples; the fit "
+                    "keeps 8")
+                n_new = 8
+            if abs(n_new - n_old) > max(2, 0.01 * n_old):
+                moved.append(name)
+                self.runs[name] = run.cut_force(n_new)
+                say(f"run {name}: the fitted model's gap reaches "
+                    f"{run.force_until_gap_m * 1e9:g} nm "
+                    + (f"at t = {t_stop:.4g} s" if t_stop is not None else "nowhere")
+                    + f": the force is fitted over {n_new} of {run.force_all_t_s.size} "
+                    f"samples (was {n_old})")
+        if moved and self.passes > _MAX_CUT_PASSES:
+            self.warnings.append(
+                f"the force curves' cut at the model's gap still moved after "
+                f"{_MAX_CUT_PASSES} refits ({', '.join(moved)}): the fit stops there")
+            return False
+        if moved:
+            self.passes += 1
+        return bool(moved)
+
+    def apply(self, experiment: Experiment, result) -> Experiment:
+        """The experiment with the new cuts, each free h00 starting at its fitted value."""
+        runs = []
+        for run in experiment.runs:
+            run = self.runs.get(run.name, run)
+            if not run.initial_gap_given and run.name in result.initial_gap_nm:
+                run = dataclasses.replace(run,
+                                          initial_gap_m=result.initial_gap_nm[run.name] * 1e-9)
+            runs.append(run)
+        return dataclasses.replace(experiment, runs=tuple(runs))
+
+    @staticmethod
+    def restart(settings: FitSettings, result) -> FitSettings:
+        """The next pass starts at this one's modulus (no start scan)."""
+        if not settings.fit_young_modulus or not math.isfinite(result.young_modulus_Pa):
+            return settings
+        return dataclasses.replace(settings, young_modulus_start=result.young_modulus_Pa)
+
+    def report(self, experiment: Experiment) -> dict:
+        """Per run: the gap, the samples fitted of those given, their last time and force."""
+        out = {}
+        for run in experiment.runs:
+            if run.force_until_gap_m is None:
+                continue
+            n = run.force_t_s.size
+            out[run.name] = {
+                "until_gap_nm": run.force_until_gap_m * 1e9,
+                "samples": int(n), "of": int(run.force_all_t_s.size),
+                "t_last_s": float(run.force_t_s[-1]) if n else None,
+                "force_last_N": float(run.force_N[-1]) if n else None,
+                "model_reaches_gap_at_s": self.stopped.get(run.name),
+                "fits": self.passes,
+            }
+        return out
+
+
+def _model_cuts(experiment: Experiment, result, cache) -> dict:
+    """For each run with ``force_until_gap_m``: (the candidate samples before the fitted
+    model's minimum gap falls to that gap, the time it does (s) or None, the solver's
+    status), solved on the fit's final grid over all of the run's candidate samples."""
+    from ehdjax import SolverOptions
+    from ehdjax._batch import FilmSpec, run_parameters, simulate_runs
+
+    timed = [run for run in experiment.runs if not run.has_response]
+    eta = result.solid_viscosity_Pa_s if result.model == "kelvin-voigt" else None
+    film = FilmSpec(layer=experiment.thickness_m is not None, kelvin_voigt=eta is not None)
+    grid = fit_grid(experiment, timed, result.grid_n)
+    out = {}
+    for gap in sorted({run.force_until_gap_m for run in timed
+                       if run.force_until_gap_m is not None}):
+        runs = [run for run in timed if run.force_until_gap_m == gap]
+        rows = [run_parameters(experiment.viscosity_Pa_s, experiment.radius_m,
+                               experiment.stiffness_N_per_m, run.segments,
+                               result.initial_gap_nm.get(run.name, run.initial_gap_m * 1e9)
+                               * 1e-9, result.young_modulus_Pa, experiment.poisson_ratio,
+                               experiment.thickness_m, eta) for run in runs]
+        times = [np.maximum(run.force_all_t_s, 0.0) for run in runs]
+        sols = simulate_runs(film, rows, times, grid, options=SolverOptions(min_gap_m=gap),
+                             cache=cache)
+        for run, t, sol in zip(runs, times, sols):
+            status = int(sol.status)
+            if status == 1:
+                t_stop = float(sol.t_final)
+                out[run.name] = (int(np.searchsorted(t, t_stop, side="right")), t_stop, 1)
+            else:
+                out[run.name] = (int(t.size), None, status)
+    return out
+
+
+def fitted_experiment(experiment: Experiment, result) -> Experiment:
+    """``experiment`` with each force curve cut as the fit last used it
+    (``FitResult.force_cuts``): what the fitted model is to be compared with."""
+    cuts = result.force_cuts
+    return dataclasses.replace(experiment, runs=tuple(
+        run.cut_force(cuts[run.name]["samples"]) if run.name in cuts else run
+        for run in experiment.runs))
 
 
 def _start_theta(layout: Layout, e_start, tau_start):
@@ -779,7 +944,7 @@ def _scan_young_modulus(ctx: _Context) -> float:
     estimated), refined by a parabola through the best three; one batched call."""
     layout = Layout(True, False, "fixed_tau", (), len(ctx.runs))
     model = Model(ctx.experiment, layout, ctx.batch, (0.0, 0.0), ctx.grid(61),
-                  Tolerance(1e-4), ctx.cache, ctx.response_for(61))
+                  Tolerance(1e-4, min_gap_m=ctx.min_gap_m), ctx.cache, ctx.response_for(61))
     candidates = np.log(np.logspace(3, 9, 13))
     values = model.losses(candidates[:, None])
     if not np.any(np.isfinite(values)):

@@ -87,7 +87,7 @@ class Apparatus(NamedTuple):
     @staticmethod
     def of(experiment) -> "Apparatus":
         thickness = experiment.thickness_m or 0.0
-        return Apparatus(*(jnp.asarray(float(x)) for x in (
+        return Apparatus(*(np.asarray(float(x)) for x in (
             experiment.viscosity_Pa_s, experiment.radius_m, experiment.stiffness_N_per_m,
             experiment.poisson_ratio, thickness)))
 
@@ -150,11 +150,11 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
         return np.concatenate([x, np.full(n - x.size, fill, dtype=x.dtype)])
 
     def stack(rows):
-        return jnp.asarray(np.stack(rows))
+        return np.stack(rows)
 
     profiled = [s.h_m.size > 0 for s in samplings]
     return Batch(
-        h00=jnp.asarray([run.initial_gap_m for run in runs]),
+        h00=np.asarray([run.initial_gap_m for run in runs], dtype=np.float64),
         schedule=stack([pad_segments(run.segments, n_s, s.times[-1])
                         for run, s in zip(runs, samplings)]),
         times=stack([t for t, _ in padded]),
@@ -167,7 +167,7 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
                            for s, (_, keep) in zip(samplings, padded)]),
         force=stack([pad(run.force_N, n_q) for run in runs]),
         force_mask=stack([pad(np.ones(run.force_N.size), n_q) for run in runs]),
-        weights=jnp.asarray(weights, dtype=jnp.float64),
+        weights=np.asarray(weights, dtype=np.float64),
     )
 
 
@@ -225,9 +225,9 @@ class ResponseSpec:
 def response_data(runs, weight: float) -> ResponseData:
     """The response runs' points, in ``ResponseSpec.of``'s order."""
     g = np.concatenate([run.response_G for run in runs])
-    return ResponseData(jnp.asarray(np.concatenate([run.response_f_Hz for run in runs])),
-                        jnp.asarray(g.real), jnp.asarray(g.imag),
-                        jnp.asarray(weight, dtype=jnp.float64))
+    return ResponseData(np.concatenate([run.response_f_Hz for run in runs]),
+                        np.ascontiguousarray(g.real), np.ascontiguousarray(g.imag),
+                        np.asarray(weight, dtype=np.float64))
 
 
 def _response_residuals(structure: "Structure", viscoelastic: bool, spec: ResponseSpec):
@@ -253,10 +253,11 @@ class Tolerance(NamedTuple):
 
     rtol: float
     unroll_stages: bool = False
+    min_gap_m: float = 1e-9  # the runs' floor (``SolverOptions.min_gap_m``)
 
     def options(self):
         return ej.SolverOptions(rtol=self.rtol, atol=self.rtol, adjoint="forward",
-                                unroll_stages=self.unroll_stages)
+                                unroll_stages=self.unroll_stages, min_gap_m=self.min_gap_m)
 
 
 def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: Tolerance):
@@ -437,22 +438,22 @@ class Model:
             response[0], tuple(response[1]))
         self.structure = Structure(experiment.thickness_m is not None)
         self.apparatus = Apparatus.of(experiment)
-        self.fixed = jnp.asarray(fixed, dtype=jnp.float64)
+        self.fixed = np.asarray(fixed, dtype=np.float64)
         self.cache = cache
         self.evaluation_times: list[float] = []
 
     def jacobian(self, theta):
         """(loss, residuals (R * (P + Q) + 2 K,), Jacobian (.., n_theta)), residual
         units (nm for profiles)."""
-        return self._call("jacobian", jnp.asarray(theta, dtype=jnp.float64))
+        return self._call("jacobian", np.asarray(theta, dtype=np.float64))
 
     def residuals(self, theta):
         """(loss, residuals (R * (P + Q) + 2 K,)), residual units."""
-        return self._call("residuals", jnp.asarray(theta, dtype=jnp.float64))
+        return self._call("residuals", np.asarray(theta, dtype=np.float64))
 
     def losses(self, thetas):
         """Losses (K,) of K parameter vectors (K, n_theta), in one compiled call."""
-        return self._call("losses", jnp.asarray(thetas, dtype=jnp.float64))[0]
+        return self._call("losses", np.asarray(thetas, dtype=np.float64))[0]
 
     def _call(self, kind, theta):
         start = time.perf_counter()

@@ -11,6 +11,11 @@ the bounds, so a bound (tau = 0) is reached exactly. A parameter on a bound whos
 points outward is held there (the active set) and the others are solved without it, as in
 scipy's bounded least squares. ``mu`` falls after an accepted step and rises after a
 rejected one (``adjust_damping``).
+
+The transformation works on numpy arrays: its linear algebra is a few parameters wide,
+and as eager JAX operations it compiled some sixty tiny programs per process (1-2 s of a
+fit), against microseconds in numpy. The Jacobian it consumes comes from the compiled
+forward-mode program (``_model``).
 """
 
 from __future__ import annotations
@@ -19,7 +24,6 @@ import dataclasses
 import math
 from typing import Callable, NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 import optax
 
@@ -31,20 +35,20 @@ FLAT_CHI2, STALL_ITERATIONS = 1e-3, 4
 
 
 class LevenbergMarquardtState(NamedTuple):
-    damping: jnp.ndarray  # mu, dimensionless
+    damping: np.ndarray  # mu, dimensionless
 
 
 def active_set(params, grad, lower, upper, tol: float = 0.0):
     """Parameters held on a bound: on it (within ``tol``) with the gradient pointing out."""
-    params, grad = jnp.asarray(params), jnp.asarray(grad)
+    params, grad = np.asarray(params), np.asarray(grad)
     return ((params <= lower + tol) & (grad > 0)) | ((params >= upper - tol) & (grad < 0))
 
 
 def reduced_solve(matrix, rhs, free):
     """Solve ``matrix x = rhs`` on the free components; the others are 0."""
     both = free[:, None] & free[None, :]
-    a = jnp.where(both, matrix, 0.0) + jnp.diag(jnp.where(free, 0.0, 1.0))
-    return jnp.linalg.solve(a, jnp.where(free, rhs, 0.0))
+    a = np.where(both, matrix, 0.0) + np.diag(np.where(free, 0.0, 1.0))
+    return np.linalg.solve(a, np.where(free, rhs, 0.0))
 
 
 def bounded_levenberg_marquardt(lower, upper, trust_radius: Callable | None = None,
@@ -55,25 +59,26 @@ def bounded_levenberg_marquardt(lower, upper, trust_radius: Callable | None = No
     ``grads`` is ``J^T r`` (half the gradient of the sum of squares); ``trust_radius``
     maps params to the largest allowed |step| of each component (None: unlimited).
     """
-    lower = jnp.asarray(lower, dtype=jnp.float64)
-    upper = jnp.asarray(upper, dtype=jnp.float64)
+    lower = np.asarray(lower, dtype=np.float64)
+    upper = np.asarray(upper, dtype=np.float64)
 
     def init_fn(params):
         del params
-        return LevenbergMarquardtState(damping=jnp.asarray(initial_damping))
+        return LevenbergMarquardtState(damping=np.asarray(initial_damping))
 
     def update_fn(updates, state, params=None, *, jacobian, residuals, **extra):
         del extra
-        grad = updates
+        grad, jacobian = np.asarray(updates), np.asarray(jacobian)
+        params = np.asarray(params)
         jtj = jacobian.T @ jacobian
-        scale = jnp.diag(jtj)
-        lhs = jtj + state.damping * jnp.diag(jnp.where(scale > 0, scale, 1.0))
+        scale = np.diag(jtj)
+        lhs = jtj + state.damping * np.diag(np.where(scale > 0, scale, 1.0))
         free = ~active_set(params, grad, lower, upper)
         step = reduced_solve(lhs, -grad, free)
         if trust_radius is not None:
-            limit = jnp.asarray(trust_radius(params))
-            step = jnp.clip(step, -limit, limit)
-        step = jnp.clip(params + step, lower, upper) - params
+            limit = np.asarray(trust_radius(params))
+            step = np.clip(step, -limit, limit)
+        step = np.clip(params + step, lower, upper) - params
         return step, state
 
     return optax.GradientTransformationExtraArgs(init_fn, update_fn)
@@ -82,7 +87,7 @@ def bounded_levenberg_marquardt(lower, upper, trust_radius: Callable | None = No
 def adjust_damping(state: LevenbergMarquardtState, accepted: bool) -> LevenbergMarquardtState:
     """Lower mu after an accepted step (toward Gauss-Newton), raise it after a rejected one."""
     factor = 0.3 if accepted else 10.0
-    return LevenbergMarquardtState(damping=jnp.clip(state.damping * factor, 1e-9, 1e9))
+    return LevenbergMarquardtState(damping=np.clip(state.damping * factor, 1e-9, 1e9))
 
 
 @dataclasses.dataclass
@@ -153,7 +158,7 @@ def minimise(evaluate, theta, lower, upper, trust_radius, *, dof: int, step_tole
 
     theta = np.clip(np.asarray(theta, dtype=float), lower, upper)
     optimizer = bounded_levenberg_marquardt(lower, upper, trust_radius)
-    state = optimizer.init(jnp.asarray(theta))
+    state = optimizer.init(theta)
     loss, res, jac = evaluated(theta)
     if not math.isfinite(loss):
         return Minimum(theta, loss, res, jac, 0, False,
@@ -184,10 +189,9 @@ def minimise(evaluate, theta, lower, upper, trust_radius, *, dof: int, step_tole
                                        "noise")
             break
         iterations += 1
-        grad = jnp.asarray(jac.T @ res)
-        update, state = optimizer.update(grad, state, jnp.asarray(theta),
-                                         jacobian=jnp.asarray(jac), residuals=jnp.asarray(res))
-        trial = np.asarray(jnp.asarray(theta) + update)
+        update, state = optimizer.update(jac.T @ res, state, theta, jacobian=jac,
+                                         residuals=res)
+        trial = theta + update
         t_loss, t_res, t_jac = evaluated(trial)
         accepted = math.isfinite(t_loss) and t_loss <= loss
         state = adjust_damping(state, accepted)

@@ -70,7 +70,14 @@ class Layout(NamedTuple):
 
     def unpack(self, theta, fixed, n_runs):
         """``(log_E, tau_s, offsets_nm (R,))`` from theta; ``fixed = (log_E, x)`` holds
-        the values of what is not free (x: tau in s, or eta_s in Pa s for fixed_eta)."""
+        the values of what is not free (x: tau in s, or eta_s in Pa s for fixed_eta).
+        Numpy in, numpy out (the host's bookkeeping compiles nothing); traced in a
+        program, JAX."""
+        if isinstance(theta, np.ndarray) and isinstance(fixed, (np.ndarray, tuple, list)):
+            return self._unpack(np, np.asarray(theta), np.asarray(fixed, dtype=float), n_runs)
+        return self._unpack(jnp, theta, fixed, n_runs)
+
+    def _unpack(self, xp, theta, fixed, n_runs):
         k = 0
         log_e = fixed[0]
         if self.fit_e:
@@ -78,12 +85,16 @@ class Layout(NamedTuple):
         if self.fit_tau:
             tau, k = theta[k], k + 1
         elif self.tau_mode == "fixed_eta":
-            tau = fixed[1] / jnp.exp(log_e)
+            tau = fixed[1] / xp.exp(log_e)
         else:
             tau = fixed[1]
-        offsets = jnp.zeros(n_runs)
-        if self.free_gap_runs:
-            offsets = offsets.at[jnp.asarray(self.free_gap_runs)].set(theta[k:])
+        if not self.free_gap_runs:
+            return log_e, tau, xp.zeros(n_runs)
+        if xp is np:
+            offsets = np.zeros(n_runs)
+            offsets[list(self.free_gap_runs)] = theta[k:]
+            return log_e, tau, offsets
+        offsets = jnp.zeros(n_runs).at[jnp.asarray(self.free_gap_runs)].set(theta[k:])
         return log_e, tau, offsets
 
 

@@ -12,29 +12,34 @@ def rigid_central_gap(experiment, run, initial_gap_m: float, times) -> np.ndarra
     """Reynolds' rigid-sphere central gap (m) at ``times`` (s): the paper's dashed line.
 
     ``F = 6 pi eta R^2 (-dx0/dt) / x0`` with the spring ``F = k (x0 - h00 + d(t))``, d the
-    motor travel: one scalar ODE, integrated by scipy (no solver program to compile).
+    motor travel, is a Bernoulli equation: u = 1/x0 obeys the linear
+    ``u' = -a(t) u + k/c`` with ``a = (k/c) (h00 - d(t))`` and c = 6 pi eta R^2. Each
+    step solves it exactly for a held at its midpoint value (second order, stable at any
+    stiffness), on steps of at most 1/4000 of the run: no scipy to import for a plot
+    (scipy.integrate alone took 0.4 s of a 7 s command).
     """
-    from scipy.integrate import solve_ivp
-
     drag = 6.0 * np.pi * experiment.viscosity_Pa_s * experiment.radius_m**2
-    k = experiment.stiffness_N_per_m
+    rate = experiment.stiffness_N_per_m / drag
     durations, velocities = run.segments
-    ends = np.cumsum(durations)
-
-    def rate(t, x):
-        return -k * (x - initial_gap_m + motor_travel(durations, velocities, t)) * x / drag
-
     times = np.asarray(times, dtype=float)
-    # Step ends at the velocity's jumps, so LSODA never steps across one.
-    cuts = np.unique(np.concatenate([[0.0], ends[ends < times[-1]], [times[-1]]]))
-    out, x = np.empty(times.size), initial_gap_m
-    for a, b in zip(cuts[:-1], cuts[1:]):
-        inside = (times >= a) & (times <= b)
-        sol = solve_ivp(rate, (a, b), [x], t_eval=times[inside], method="LSODA",
-                        rtol=1e-9, atol=1e-15, dense_output=True)
-        out[inside] = sol.y[0]
-        x = float(sol.sol(b)[0])
-    return out
+    # Step ends at the requested times and at the velocity's jumps, so no step straddles one.
+    ends = np.cumsum(durations)
+    knots = np.unique(np.concatenate([[0.0], times, ends[ends < times[-1]]]))
+    h_max = max(float(times[-1]), 1e-300) / 4000.0
+    u, t, out = 1.0 / initial_gap_m, 0.0, {}
+    for b in knots[1:]:
+        n = max(1, int(math.ceil((b - t) / h_max)))
+        h = (b - t) / n
+        for _ in range(n):
+            a = rate * (initial_gap_m - motor_travel(durations, velocities, t + 0.5 * h))
+            ah = a * h
+            grow = h if abs(ah) < 1e-12 else -math.expm1(-ah) / a
+            u = u * math.exp(-ah) + rate * grow
+            t += h
+        t = b
+        out[b] = 1.0 / u
+    out[0.0] = initial_gap_m
+    return np.asarray([out[x] for x in times])
 
 
 def motor_travel(durations, velocities, t) -> float:
@@ -195,6 +200,12 @@ def _plot_force(out: Path, experiment, result, predictions, runs, names) -> None
         valid = np.asarray(sol.valid)[s.force_index]
         ax_t.plot(run.force_t_s, run.force_N * 1e9, ".", ms=2, color=color, alpha=0.5,
                   label=f"{name} measured")
+        if run.force_all_t_s.size > run.force_t_s.size:  # past the model-gap cut
+            rest = slice(run.force_t_s.size, None)
+            ax_t.plot(run.force_all_t_s[rest], run.force_all_N[rest] * 1e9, ".", ms=2,
+                      color="0.6", alpha=0.5,
+                      label=f"{name} not fitted (model gap < "
+                            f"{run.force_until_gap_m * 1e9:g} nm)")
         ax_t.plot(t[valid], model_f[valid] * 1e9, "-", color=color, label=f"{name} fit")
         gap, rigid = rigid_force(experiment, run, result.initial_gap_nm[name] * 1e-9, s.times)
         ax_t.plot(s.times, rigid * 1e9, "--", lw=1, color=color, label=f"{name} rigid")
@@ -257,6 +268,17 @@ def write_report(result, payload, plots: bool = True) -> str:
                      f"{d[f'noise_{u}']:.4g} {_shown(u)} | "
                      f"{'unknown' if free is None else f'{free:.4g} {_shown(u)}'} | "
                      f"{'yes' if d['misfit'] else 'no'} |")
+    if result.force_cuts:
+        lines += ["", "Force curves fitted until the model's minimum gap reaches a floor (the "
+                      "cut moves with the fitted parameters):", "",
+                  "| run | gap (nm) | samples fitted | of | last fitted t (s) | its force (N) "
+                  "| fitted model reaches the gap at (s) | fits |", "|---" * 8 + "|"]
+        for name, c in result.force_cuts.items():
+            reach = c["model_reaches_gap_at_s"]
+            lines.append(f"| {name} | {c['until_gap_nm']:g} | {c['samples']} | {c['of']} | "
+                         f"{c['t_last_s']:.6g} | {c['force_last_N']:.4g} | "
+                         f"{'not within the curve' if reach is None else f'{reach:.6g}'} | "
+                         f"{c['fits']} |")
     lines += ["", f"- chi^2/dof = {result.chi2_per_dof:.4g}" + (
                   " (misfit)" if result.misfit else ""),
               f"- points: {result.n_points}, free parameters: {result.n_parameters}",
@@ -325,6 +347,10 @@ def summary(result) -> str:
                  else "model-free noise unknown")
         lines.append(f"{name}: {d['points']} points, residual rms "
                      f"{d[f'residual_rms_{u}']:.3g} {_shown(u)}, {noise}")
+    for name, c in result.force_cuts.items():
+        lines.append(f"force[{name}] fitted until the model's gap reaches "
+                     f"{c['until_gap_nm']:g} nm: {c['samples']} of {c['of']} samples, to "
+                     f"t = {c['t_last_s']:.4g} s")
     lines.append(f"chi2/dof {result.chi2_per_dof:.3g}")
     shift = result.numerical_shift.get("E_Pa", 0.0)
     check = {True: "checked", False: "ABOVE tolerance", None: "not checked"}[

@@ -141,7 +141,7 @@ def _run(args) -> int:
                              "to fit (give profiles = \"...csv\" or force = \"...csv\", "
                              "or remove the run)")
 
-    from ._fit import fit, predict
+    from ._fit import fit, fitted_experiment, predict
 
     say = (lambda text: None) if args.quiet else (
         lambda text: print(text, file=sys.stderr, flush=True))
@@ -166,9 +166,10 @@ def _run(args) -> int:
             (tmp / "report.md").write_text(write_report(result, payload, plots=not args.no_plots))
             if not args.no_plots:
                 eta = result.solid_viscosity_Pa_s if result.model == "kelvin-voigt" else None
-                predictions = predict(experiment, result.young_modulus_Pa, eta,
+                fitted = fitted_experiment(experiment, result)
+                predictions = predict(fitted, result.young_modulus_Pa, eta,
                                       result.initial_gap_nm, result.grid_n, cache=cache_dir())
-                write_plots(tmp, experiment, result, predictions)
+                write_plots(tmp, fitted, result, predictions)
     except OutputExistsError as err:  # the folder appeared while the fit ran
         raise UsageError(str(err)) from None
     from ._report import summary
@@ -206,6 +207,7 @@ def _payload(result, path) -> dict:
         "noise_model_free_nm": result.noise_model_free_nm,
         "residual_rms_nm": result.residual_rms_nm,
         "data": result.data,
+        "force_cuts": result.force_cuts,
         "misfit": result.misfit,
         "grid_n": result.grid_n,
         "numerical_shift": result.numerical_shift,

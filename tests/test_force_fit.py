@@ -115,3 +115,34 @@ def test_joint_profiles_and_force_beat_either_alone():
     # each type's residuals at its own noise
     assert result.data["force"]["residual_rms_N"] == pytest.approx(2e-6, rel=0.1)
     assert result.data["profiles"]["residual_rms_nm"] == pytest.approx(1.0, rel=0.1)
+
+
+def test_force_fitted_until_the_models_gap_leaves_the_contact_out():
+    # Case gap_cut_force: an approach into contact, the model's force until 0.22 s and then
+    # a contact loading at twice the lever's rate, which no film of the model gives; the
+    # run asks for the force until the model's gap reaches 20 nm (at 0.157 s). The fit
+    # starts from the samples below a quarter of the largest force (to 0.185 s, past that
+    # gap) and must move the cut to where its own fitted model reaches 20 nm.
+    experiment = fitting.load_experiment(DATA / "gap_cut_force" / "experiment.toml")
+    truth = json.loads((DATA / "gap_cut_force" / "truth.json").read_text())
+    (run,) = experiment.runs
+    start = run.force_t_s.size
+    rng = np.random.default_rng(3)
+    noisy = dataclasses.replace(
+        run, force_all_N=run.force_all_N + FORCE_NOISE_N * rng.standard_normal(
+            run.force_all_N.size)).cut_force(start)
+    experiment = dataclasses.replace(experiment, runs=(noisy,))
+    result = fitting.fit(experiment, fitting.FitSettings(grid_n=GRID_N, model="elastic"))
+    assert result.valid, result.warnings
+    _within(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)
+    _within(result.initial_gap_nm["run0"], truth["h00_nm"]["run0"],
+            result.initial_gap_stderr_nm["run0"])
+    cut = result.force_cuts["run0"]
+    assert cut["fits"] >= 2 and cut["until_gap_nm"] == 20.0, cut
+    assert cut["of"] == run.force_all_t_s.size and cut["samples"] < start
+    # The cut ends where the truth's gap reaches 20 nm, to the fit's own criterion for
+    # the cut to stay (2 samples, or 1 %), plus one sample for where the fitted model's
+    # E (within 3 standard errors of the truth) puts that instant.
+    n_truth = int(np.sum(run.force_all_t_s <= truth["last_sample_above_gap_s"]["run0"]))
+    assert abs(cut["samples"] - n_truth) <= max(2, 0.01 * n_truth) + 1, (cut, n_truth)
+    assert result.data["force"]["points"] == cut["samples"]

@@ -98,12 +98,21 @@ def test_afm_file_gives_force_data_and_a_measured_drive(tmp_path):
     durations, velocities = run.segments
     # the recorded approach: net travel over the kept part at about 5 um/s
     assert np.sum(durations * velocities) / np.sum(durations) == pytest.approx(5e-6, rel=0.05)
-    # fitted up to a quarter of the largest force (before contact), from t = 0
-    assert run.force_t_s[0] == 0.0 and run.force_N.size > 100
-    assert np.max(run.force_N) <= 0.25 * 4.5e-9
+    # Without a force limit, fitted until the model's gap floor (1 nm): every sample is a
+    # candidate, and the fit starts from those below a quarter of the largest force.
+    assert run.force_until_gap_m == 1e-9 and run.force_all_t_s[0] == 0.0
+    assert run.force_all_N.size == run.force_all_t_s.size > run.force_N.size > 100
+    assert np.max(run.force_N) <= 0.25 * np.max(run.force_all_N)
+    np.testing.assert_array_equal(run.force_N, run.force_all_N[:run.force_N.size])
+    # the schedule covers every candidate sample
+    assert np.sum(durations) == pytest.approx(run.force_all_t_s[-1], rel=1e-9)
     limited = load_experiment(_afm_experiment(
         tmp_path, "initial_gap_nm = 3000\nafm_max_force_N = 1e-10\n")).runs[0]
     assert limited.force_N.size < run.force_N.size and np.max(limited.force_N) <= 1e-10
+    assert limited.force_until_gap_m is None  # a force limit alone is a fixed cut
+    gap = load_experiment(_afm_experiment(
+        tmp_path, "initial_gap_nm = 3000\nfit_until_gap_nm = 25\n")).runs[0]
+    assert gap.force_until_gap_m == 25e-9 and gap.force_N.size == run.force_N.size
 
 
 @pytest.mark.parametrize("extra, message", [
@@ -112,6 +121,8 @@ def test_afm_file_gives_force_data_and_a_measured_drive(tmp_path):
     ('afm_segment = "sideways"\n', "segment must be one of"),
     ('afm_max_force_N = 1e-10\nafm_force_offset_N = -1e-9\n',
      "leaves 0 samples before contact"),
+    ('fit_until_gap_nm = 0.5\n', r"fit_until_gap_nm = 0.5 is below the model's "
+                                  r"minimum-gap floor of 1 nm"),
 ])
 def test_bad_afm_runs_are_refused_with_the_key(tmp_path, extra, message):
     with pytest.raises(ExperimentError, match=message):

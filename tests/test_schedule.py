@@ -76,6 +76,25 @@ def test_rigid_sphere_follows_reynolds_on_any_schedule(program):
     assert np.max(np.abs(np.asarray(sol.x0) - x0)) < 1e-6 * H00
 
 
+@pytest.mark.parametrize("program", [PROGRAM, [[8.0, 3 * V], [4.0, 0.0], [10.0, -V],
+                                                [6.0, 2 * V]]])
+def test_the_reports_rigid_curve_is_reynolds(program):
+    # fitting's plots draw Reynolds' rigid sphere with their own integrator (exact steps
+    # of the Bernoulli equation for 1/x0, second order): against the scipy solve above
+    # at rtol 1e-11, within 1e-6 of h00 (a plot needs 1e-3; steps of 1/4000 of the run
+    # gave 1.4e-7 on the first program).
+    from types import SimpleNamespace
+
+    from fitting._report import rigid_central_gap
+
+    ts = np.linspace(0.25, sum(d for d, _ in program), 60)
+    experiment = SimpleNamespace(viscosity_Pa_s=0.2, radius_m=0.0175, stiffness_N_per_m=K)
+    run = SimpleNamespace(segments=(np.asarray([d for d, _ in program]),
+                                    np.asarray([v for _, v in program])))
+    x0, _ = _rigid_reference(program, ts)
+    assert np.max(np.abs(rigid_central_gap(experiment, run, H00, ts) - x0)) < 1e-6 * H00
+
+
 @pytest.fixture(scope="module")
 def thick_film_run():
     # Each velocity step starts a transient of milliseconds (the pressure adjusts), as
@@ -197,6 +216,10 @@ FORCE_CSV = "t_s,F_N\n0.01,1e-10\n0.02,2e-10\n0.03,3e-10\n"
      {"f.csv": "t_s,force_N\n0.01,1e-10\n"}, "f.csv: line 1: header is missing column(s) F_N"),
     ('[[run]]\nschedule = [[0.1, 20000.0]]\ninitial_gap_nm = 2000\n', {},
      "[[run]] #1: has neither profiles nor force to fit"),
+    ('[[run]]\nschedule = [[0.1, 20000.0]]\ninitial_gap_nm = 2000\nfit_until_gap_nm = 20\n',
+     {}, "[[run]] #1: fit_until_gap_nm cuts a force curve, and this run has none"),
+    ('[[run]]\nschedule = [[0.1, 20000.0]]\nforce = "f.csv"\nfit_until_gap_nm = 0.5\n',
+     {"f.csv": FORCE_CSV}, "fit_until_gap_nm = 0.5 is below the model's minimum-gap floor"),
 ])
 def test_bad_schedule_or_force_input_is_one_line_exit_2_nothing_written(
         tmp_path, run_table, files, message):

@@ -146,28 +146,28 @@ def test_bad_mode():
 
 SHARDED = textwrap.dedent("""
     import os, warnings
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import jax, numpy as np
     jax.config.update("jax_enable_x64", True)
     import ehdjax as ej
     from ehdjax._sweep import sweep
     warnings.simplefilter("ignore")
-    assert len(jax.devices()) == 4, jax.devices()
+    assert len(jax.devices()) == 2, jax.devices()
     ts = np.linspace(0.0, 10.0, 11)
     grid = ej.make_grid(n=41)
-    vs = np.geomspace(60e-9, 300e-9, 5)  # 5 lanes on 4 devices: padded to 8
+    vs = np.geomspace(60e-9, 300e-9, 3)  # 3 lanes on 2 devices: padded to 4
     # Each device compiles its own copy (CPU): the rigid film keeps the vmap case cheap.
     for mode, solid in (("map", None), ("vmap", ej.Rigid())):
         scene = ej.paper_scene(solid=solid)
         many = sweep(scene, ts, vs, grid=grid, mode=mode)
         one = sweep(scene, ts, vs, grid=grid, mode=mode, devices=jax.devices()[:1])
-        assert many.n_devices == 4 and one.n_devices == 1
-        assert len(many.solution.h.sharding.device_set) == 4, many.solution.h.sharding
-        assert many.solution.h.shape == one.solution.h.shape == (5, 11, 41)
+        assert many.n_devices == 2 and one.n_devices == 1
+        assert len(many.solution.h.sharding.device_set) == 2, many.solution.h.sharding
+        assert many.solution.h.shape == one.solution.h.shape == (3, 11, 41)
         # Same tolerance as a lane against its solo run (see TOL_M in the test module).
         assert np.all(np.abs(many.steps - one.steps) <= 0.05 * one.steps)
-        assert many.status.tolist() == one.status.tolist() == [0] * 5
+        assert many.status.tolist() == one.status.tolist() == [0] * 3
         dh = np.nanmax(np.abs(np.asarray(many.solution.h) - np.asarray(one.solution.h)))
         assert dh <= 1e-12, dh
         assert np.allclose(many.final_force, one.final_force, rtol=1e-6, atol=0)

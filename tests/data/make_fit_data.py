@@ -161,6 +161,13 @@ FORCE_CASES = {
         dict(h00=2200.0, schedule=[[0.30, 6500.0], [0.05, 0.0], [0.10, -6500.0]],
              rate_hz=1000.0, jitter=7, profiles=None),
     ]),
+    # An approach into contact: a 2 MPa elastic film, fitted until the model's gap reaches
+    # 20 nm (at t = 0.158 s); from 0.22 s the force is not the model's but a contact that
+    # loads at twice the lever's rate k V, which the cut must leave out.
+    "gap_cut_force": dict(apparatus=AFM, E=2e6, eta_s=0.0, until_gap_nm=20.0, runs=[
+        dict(h00=1500.0, schedule=[[0.25, 10000.0]], rate_hz=2000.0, jitter=3,
+             profiles=None, contact=(0.22, 2.0)),
+    ]),
     "soft_elastic_force": dict(apparatus=PAPER, E=1e6, eta_s=0.0, runs=[
         dict(h00=2400.0, schedule=[[50.0, 200.0]], rate_hz=10.0, jitter=None,
              profiles=("regular", 2.5, 200.0, 8.0)),
@@ -198,18 +205,31 @@ def write_force_case(folder: Path, name: str, case: dict) -> None:
             ti = np.concatenate([np.full(r.size, np.searchsorted(times, t))
                                  for t, r in zip(p_times, radii)])
             rr = np.concatenate(radii) * 1e-6
-        forces, gaps = [], []
+        forces, gaps, least = [], [], []
         for n in GRID_NS:
             grid = ej.make_grid(n=n, r_max=R_MAX,
                                 r_core=max(1.5, 1.2 * r_end / length, 1.2 * rim / length))
             sol = ej.simulate(scene, times, grid, ej.SolverOptions(rtol=RTOL, atol=RTOL))
             assert sol.finished, sol.message
             forces.append(np.asarray(sol.force)[f_idx])
+            least.append(np.min(np.asarray(sol.h), axis=1)[f_idx])
             if radii:
                 gaps.append(np.asarray(gap_at_points(sol, app["radius"], jnp.asarray(ti),
                                                      jnp.asarray(rr))))
         force = forces[1] + (forces[1] - forces[0]) / 3.0
         run_name = f"run{k}"
+        if "until_gap_nm" in case:  # the last force sample above that model gap
+            gap = least[1] + (least[1] - least[0]) / 3.0
+            below = np.flatnonzero(gap <= case["until_gap_nm"] * 1e-9)
+            truth.setdefault("last_sample_above_gap_s", {})[run_name] = float(
+                f_times[below[0] - 1])
+        if run.get("contact") is not None:  # not the model's force from t_c on
+            t_c, factor = run["contact"]
+            v = run["schedule"][0][1] * 1e-9
+            after = f_times >= t_c
+            f_c = np.interp(t_c, f_times, force)
+            force = np.where(after, f_c + factor * app["stiffness"] * v * (f_times - t_c),
+                             force)
         with open(folder / f"{run_name}.force.csv", "w") as fh:
             fh.write("t_s,F_N\n")
             for t, f in zip(f_times, force):
@@ -217,6 +237,8 @@ def write_force_case(folder: Path, name: str, case: dict) -> None:
         toml += ["[[run]]", "schedule = [" + ", ".join(
             f"[{d!r}, {v!r}]" for d, v in run["schedule"]) + "]",
                  f'force = "{run_name}.force.csv"']
+        if "until_gap_nm" in case:
+            toml.append(f"fit_until_gap_nm = {case['until_gap_nm']}")
         if radii:
             h = gaps[1] + (gaps[1] - gaps[0]) / 3.0
             with open(folder / f"{run_name}.csv", "w") as fh:
