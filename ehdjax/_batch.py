@@ -202,19 +202,18 @@ def simulate_runs(film: FilmSpec, rows: Sequence[Sequence[float]],
 
     Returns one ``RunResult`` per run, at its own save times.
     """
-    import jax.numpy as jnp
-
     from ._config import require_x64
 
     require_x64()
     length = bucket_length(max(len(t) for t in times))
     padded = [pad_times(t, length) for t in times]
     n_seg = segment_length(max(seg[0].size for _, seg in rows))
-    params = jnp.asarray(np.asarray([row for row, _ in rows], dtype=np.float64))
-    schedules = jnp.asarray(np.stack([pad_segments(seg, n_seg, t[-1])
-                                      for (_, seg), t in zip(rows, times)]))
-    ts = jnp.asarray(np.stack([p for p, _ in padded]))
-    matrix = jnp.asarray(_matrix(grid, cache))
+    # numpy arguments: the program takes them as they are (a jnp.asarray of each would
+    # compile a small program of its own, every process).
+    params = np.asarray([row for row, _ in rows], dtype=np.float64)
+    schedules = np.stack([pad_segments(seg, n_seg, t[-1]) for (_, seg), t in zip(rows, times)])
+    ts = np.stack([p for p, _ in padded])
+    matrix = _matrix(grid, cache)
     args = (params, schedules, ts, matrix)
     with _callback_free():
         call = _compiled_call(film, grid, options, args, cache)

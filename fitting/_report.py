@@ -30,8 +30,14 @@ def rigid_central_gap(experiment, run, initial_gap_m: float, times) -> np.ndarra
     for b in knots[1:]:
         n = max(1, int(math.ceil((b - t) / h_max)))
         h = (b - t) / n
+        # One velocity between knots (they include the segment ends); after the last
+        # segment the motor holds.
+        start = motor_travel(durations, velocities, t)
+        seg = int(np.searchsorted(ends, 0.5 * (t + b)))
+        v = float(velocities[seg]) if seg < len(velocities) else 0.0
+        t_knot = t
         for _ in range(n):
-            a = rate * (initial_gap_m - motor_travel(durations, velocities, t + 0.5 * h))
+            a = rate * (initial_gap_m - start - v * (t + 0.5 * h - t_knot))
             ah = a * h
             grow = h if abs(ah) < 1e-12 else -math.expm1(-ah) / a
             u = u * math.exp(-ah) + rate * grow
@@ -55,6 +61,14 @@ def rigid_force(experiment, run, initial_gap_m: float, times) -> tuple:
     durations, velocities = run.segments
     travel = np.asarray([motor_travel(durations, velocities, t) for t in times])
     return x0, experiment.stiffness_N_per_m * (x0 - initial_gap_m + travel)
+
+
+def preload_plotting() -> None:
+    """Import what the plots need (0.5 s of matplotlib): the fit command runs this in a
+    background thread while the fit computes, which leaves the GIL free while XLA runs."""
+    import matplotlib.backends.backend_agg  # noqa: F401  (savefig's canvas)
+    import matplotlib.figure  # noqa: F401
+    from matplotlib import colormaps  # noqa: F401
 
 
 def _figure(width: float, height: float, columns: int = 1):
@@ -179,8 +193,9 @@ def _plot_profiles(out: Path, predictions, names) -> None:
         s, sol, model = predictions[name]
         res = (model - s.h_m) * 1e9
         lim = max(1e-12, float(np.percentile(np.abs(res), 99)))
+        # Edgeless squares: a residual map, drawn in 60 % of the time of outlined dots.
         sc = ax.scatter(s.times[s.time_index], s.r_m * 1e6, c=res, s=6, cmap="RdBu_r",
-                        vmin=-lim, vmax=lim)
+                        vmin=-lim, vmax=lim, marker="s", linewidths=0)
         fig.colorbar(sc, ax=ax, label="model - measured (nm)")
         ax.set_title(f"{name}: residuals")
         ax.set_xlabel("t (s)")

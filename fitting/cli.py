@@ -153,6 +153,12 @@ def _run(args) -> int:
     say(f"fitting {path} ({', '.join(counts)}, {len(experiment.runs)} runs)")
     from ehdjax._config import cache_dir
 
+    if not args.no_plots:
+        import threading
+
+        from ._report import preload_plotting
+
+        threading.Thread(target=preload_plotting, daemon=True).start()
     try:
         result = fit(experiment, settings, progress=say, cache=cache_dir())
     except ExperimentError as err:
