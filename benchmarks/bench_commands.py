@@ -216,9 +216,10 @@ def results_md_section(res, machine_line=None) -> list[str]:
     if sim and scipy_warm and floor_j and floor_s:
         lines += ["", f"Above its own floor (a bare process of the same libraries), warm "
                       f"`ehdjax simulate --no-plots` takes {sim - floor_j:.2f} s and the "
-                      f"numpy/scipy script {scipy_warm - floor_s:.2f} s; the difference in "
-                      f"whole-process time is mostly that of starting JAX ({floor_j:.2f} s) "
-                      f"against numpy and scipy ({floor_s:.2f} s)."]
+                      f"numpy/scipy script {scipy_warm - floor_s:.2f} s; of the "
+                      f"{sim - scipy_warm:.2f} s between the whole processes, "
+                      f"{floor_j - floor_s:.2f} s is starting JAX ({floor_j:.2f} s) instead "
+                      f"of numpy and scipy ({floor_s:.2f} s)."]
     if res.get("code", {}).get("git_dirty_fitting"):
         lines += ["", "The fit-modulus rows were measured on uncommitted work in `fitting/`."]
     diff = res.get("max_h_difference_ehdjax_scipy_nm")
