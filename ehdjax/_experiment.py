@@ -519,6 +519,9 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
         force_all_t_s=force_all_t if until is not None else _frozen(np.zeros(0)),
         force_all_N=force_all_n if until is not None else _frozen(np.zeros(0)),
     )
+    if until is not None:
+        run = run.cut_force(_rigid_start(run.force_all_t_s, run.segments, gap_m, viscosity,
+                                         radius_m, stiffness, until, force_t.size))
     _warn_slow_drive(run, where)
     if motor_stop is not None and motor_stop >= run.t_end_s:
         _warn(
@@ -633,6 +636,11 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
         first = next((v for _, v in schedule if v != 0.0), 0.0)
         gap_m, given = _gap_from_force(force_t, force_n, first, viscosity, radius_m,
                                        stiffness, path), False
+    if until is not None:
+        durations, velocities = zip(*schedule)
+        start = _rigid_start(t, (np.asarray(durations), np.asarray(velocities)), gap_m,
+                             viscosity, radius_m, stiffness, until, start)
+        force_t, force_n = _frozen(t[:start]), _frozen(f[:start])
     k_file = curve.spring_constant_N_per_m
     if stiffness is not None and k_file is not None and not (
             0.8 <= stiffness / k_file <= 1.25):
@@ -646,6 +654,23 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
                force_until_gap_m=until,
                force_all_t_s=_frozen(t if until is not None else np.zeros(0)),
                force_all_N=_frozen(f[:end] if until is not None else np.zeros(0)))
+
+
+def _rigid_start(t: np.ndarray, segments, gap_m: float, viscosity: float, radius_m: float,
+                 stiffness: float | None, until: float, start: int) -> int:
+    """The first pass of a force cut at the model's gap ``until`` (m): at most ``start``
+    samples, and none after Reynolds' rigid sphere on the drive ``segments`` ((S,)
+    durations s, (S,) velocities m/s), from ``gap_m`` (the h00 estimate),
+    reaches that gap. The rigid sphere is the stiff limit, whose gap closes first, so the
+    fit's first models (any E) stay above the gap over these samples; the fit then moves
+    the cut outward to where its own model reaches it."""
+    from ._reynolds import rigid_gap
+
+    if stiffness is None or not viscosity > 0:
+        return start
+    x0 = rigid_gap(viscosity, radius_m, stiffness, segments, gap_m, np.maximum(t, 0.0))
+    closed = np.flatnonzero(x0 <= until)
+    return max(8, min(start, int(closed[0]) if closed.size else t.size))
 
 
 def _gap_cut(table: Mapping[str, Any], where: str, force_n: np.ndarray,

@@ -13,8 +13,9 @@ scipy's bounded least squares. ``mu`` falls after an accepted step and rises aft
 rejected one (``adjust_damping``).
 
 The transformation works on numpy arrays: its linear algebra is a few parameters wide,
-and as eager JAX operations it compiled some sixty tiny programs per process (1-2 s of a
-fit), against microseconds in numpy. The Jacobian it consumes comes from the compiled
+and as eager JAX operations it compiled dozens of tiny programs per process (a warm
+`fit-modulus --example` compiled 93 programs, 87 of them such, with its bookkeeping),
+against microseconds in numpy. The Jacobian it consumes comes from the compiled
 forward-mode program (``_model``).
 """
 

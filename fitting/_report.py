@@ -9,54 +9,19 @@ import numpy as np
 
 
 def rigid_central_gap(experiment, run, initial_gap_m: float, times) -> np.ndarray:
-    """Reynolds' rigid-sphere central gap (m) at ``times`` (s): the paper's dashed line.
+    """Reynolds' rigid-sphere central gap (m) at ``times`` (s): the paper's dashed line
+    (``ehdjax._reynolds.rigid_gap``, in numpy: no solver program, no scipy import)."""
+    from ehdjax._reynolds import rigid_gap
 
-    ``F = 6 pi eta R^2 (-dx0/dt) / x0`` with the spring ``F = k (x0 - h00 + d(t))``, d the
-    motor travel, is a Bernoulli equation: u = 1/x0 obeys the linear
-    ``u' = -a(t) u + k/c`` with ``a = (k/c) (h00 - d(t))`` and c = 6 pi eta R^2. Each
-    step solves it exactly for a held at its midpoint value (second order, stable at any
-    stiffness), on steps of at most 1/4000 of the run: no scipy to import for a plot
-    (scipy.integrate alone took 0.4 s of a 7 s command).
-    """
-    drag = 6.0 * np.pi * experiment.viscosity_Pa_s * experiment.radius_m**2
-    rate = experiment.stiffness_N_per_m / drag
-    durations, velocities = run.segments
-    times = np.asarray(times, dtype=float)
-    # Step ends at the requested times and at the velocity's jumps, so no step straddles one.
-    ends = np.cumsum(durations)
-    knots = np.unique(np.concatenate([[0.0], times, ends[ends < times[-1]]]))
-    h_max = max(float(times[-1]), 1e-300) / 4000.0
-    u, t, out = 1.0 / initial_gap_m, 0.0, {}
-    for b in knots[1:]:
-        n = max(1, int(math.ceil((b - t) / h_max)))
-        h = (b - t) / n
-        # One velocity between knots (they include the segment ends); after the last
-        # segment the motor holds.
-        start = motor_travel(durations, velocities, t)
-        seg = int(np.searchsorted(ends, 0.5 * (t + b)))
-        v = float(velocities[seg]) if seg < len(velocities) else 0.0
-        t_knot = t
-        for _ in range(n):
-            a = rate * (initial_gap_m - start - v * (t + 0.5 * h - t_knot))
-            ah = a * h
-            grow = h if abs(ah) < 1e-12 else -math.expm1(-ah) / a
-            u = u * math.exp(-ah) + rate * grow
-            t += h
-        t = b
-        out[b] = 1.0 / u
-    out[0.0] = initial_gap_m
-    return np.asarray([out[x] for x in times])
-
-
-def motor_travel(durations, velocities, t) -> float:
-    """The motor's travel (m, approach positive) at time t (s) of a segment program."""
-    starts = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
-    return float(np.sum(velocities * np.clip(t - starts, 0.0, durations)))
+    return rigid_gap(experiment.viscosity_Pa_s, experiment.radius_m,
+                     experiment.stiffness_N_per_m, run.segments, initial_gap_m, times)
 
 
 def rigid_force(experiment, run, initial_gap_m: float, times) -> tuple:
     """Reynolds' rigid-sphere (central gap m, force N) at ``times``: the spring law
     ``F = k (x0 - h00 + d(t))`` on ``rigid_central_gap``."""
+    from ehdjax._reynolds import motor_travel
+
     x0 = rigid_central_gap(experiment, run, initial_gap_m, times)
     durations, velocities = run.segments
     travel = np.asarray([motor_travel(durations, velocities, t) for t in times])

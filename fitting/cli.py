@@ -163,6 +163,9 @@ def _run(args) -> int:
         result = fit(experiment, settings, progress=say, cache=cache_dir())
     except ExperimentError as err:
         raise UsageError(str(err)) from None
+    except RuntimeError as err:  # the model cannot simulate these runs: no result
+        print(f"fit-modulus: error: {err}", file=sys.stderr)
+        return 1
     payload = _payload(result, path)
     try:
         with atomic_output(args.out, args.force) as tmp:

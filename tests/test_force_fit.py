@@ -120,17 +120,21 @@ def test_joint_profiles_and_force_beat_either_alone():
 def test_force_fitted_until_the_models_gap_leaves_the_contact_out():
     # Case gap_cut_force: an approach into contact, the model's force until 0.22 s and then
     # a contact loading at twice the lever's rate, which no film of the model gives; the
-    # run asks for the force until the model's gap reaches 20 nm (at 0.157 s). The fit
-    # starts from the samples below a quarter of the largest force (to 0.185 s, past that
-    # gap) and must move the cut to where its own fitted model reaches 20 nm.
+    # run asks for the force until the model's gap reaches 20 nm (at 0.157 s).
     experiment = fitting.load_experiment(DATA / "gap_cut_force" / "experiment.toml")
     truth = json.loads((DATA / "gap_cut_force" / "truth.json").read_text())
     (run,) = experiment.runs
-    start = run.force_t_s.size
+    n_truth = int(np.sum(run.force_all_t_s <= truth["last_sample_above_gap_s"]["run0"]))
+    # The reader's first cut: Reynolds' rigid sphere from the estimated h00 reaches 20 nm
+    # (the stiff limit, whose gap closes first), within a quarter of the largest force.
+    quarter = int(np.flatnonzero(run.force_all_N > 0.25 * np.max(run.force_all_N))[0])
+    assert 8 <= run.force_t_s.size <= quarter and run.force_t_s.size < 0.7 * run.force_all_t_s.size
+    # The fit starts here from the quarter-force cut (to 0.185 s, past that gap), and
+    # must move the cut to where its own fitted model reaches 20 nm.
     rng = np.random.default_rng(3)
     noisy = dataclasses.replace(
         run, force_all_N=run.force_all_N + FORCE_NOISE_N * rng.standard_normal(
-            run.force_all_N.size)).cut_force(start)
+            run.force_all_N.size)).cut_force(quarter)
     experiment = dataclasses.replace(experiment, runs=(noisy,))
     result = fitting.fit(experiment, fitting.FitSettings(grid_n=GRID_N, model="elastic"))
     assert result.valid, result.warnings
@@ -139,10 +143,9 @@ def test_force_fitted_until_the_models_gap_leaves_the_contact_out():
             result.initial_gap_stderr_nm["run0"])
     cut = result.force_cuts["run0"]
     assert cut["fits"] >= 2 and cut["until_gap_nm"] == 20.0, cut
-    assert cut["of"] == run.force_all_t_s.size and cut["samples"] < start
+    assert cut["of"] == run.force_all_t_s.size and cut["samples"] < quarter
     # The cut ends where the truth's gap reaches 20 nm, to the fit's own criterion for
     # the cut to stay (2 samples, or 1 %), plus one sample for where the fitted model's
     # E (within 3 standard errors of the truth) puts that instant.
-    n_truth = int(np.sum(run.force_all_t_s <= truth["last_sample_above_gap_s"]["run0"]))
     assert abs(cut["samples"] - n_truth) <= max(2, 0.01 * n_truth) + 1, (cut, n_truth)
     assert result.data["force"]["points"] == cut["samples"]

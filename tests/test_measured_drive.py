@@ -99,20 +99,25 @@ def test_afm_file_gives_force_data_and_a_measured_drive(tmp_path):
     # the recorded approach: net travel over the kept part at about 5 um/s
     assert np.sum(durations * velocities) / np.sum(durations) == pytest.approx(5e-6, rel=0.05)
     # Without a force limit, fitted until the model's gap floor (1 nm): every sample is a
-    # candidate, and the fit starts from those below a quarter of the largest force.
+    # candidate, and the fit starts from those below a quarter of the largest force and
+    # before Reynolds' rigid sphere from h00 = 3000 nm reaches 1 nm.
     assert run.force_until_gap_m == 1e-9 and run.force_all_t_s[0] == 0.0
     assert run.force_all_N.size == run.force_all_t_s.size > run.force_N.size > 100
     assert np.max(run.force_N) <= 0.25 * np.max(run.force_all_N)
+    from ehdjax._reynolds import rigid_gap
+    x0 = rigid_gap(1e-3, 5e-6, 0.05, run.segments, 3e-6, run.force_all_t_s)
+    assert np.all(x0[:run.force_N.size] > 1e-9)
     np.testing.assert_array_equal(run.force_N, run.force_all_N[:run.force_N.size])
     # the schedule covers every candidate sample
     assert np.sum(durations) == pytest.approx(run.force_all_t_s[-1], rel=1e-9)
     limited = load_experiment(_afm_experiment(
         tmp_path, "initial_gap_nm = 3000\nafm_max_force_N = 1e-10\n")).runs[0]
-    assert limited.force_N.size < run.force_N.size and np.max(limited.force_N) <= 1e-10
+    assert limited.force_N.size < run.force_all_N.size and np.max(limited.force_N) <= 1e-10
     assert limited.force_until_gap_m is None  # a force limit alone is a fixed cut
     gap = load_experiment(_afm_experiment(
         tmp_path, "initial_gap_nm = 3000\nfit_until_gap_nm = 25\n")).runs[0]
-    assert gap.force_until_gap_m == 25e-9 and gap.force_N.size == run.force_N.size
+    # the rigid sphere reaches 25 nm before 1 nm: an earlier first cut
+    assert gap.force_until_gap_m == 25e-9 and 8 <= gap.force_N.size < run.force_N.size
 
 
 @pytest.mark.parametrize("extra, message", [
