@@ -25,6 +25,7 @@ _EXPORTS = {
     "FitSettings": "fitting._fit",
     "fit": "fitting._fit",
     "predict": "fitting._fit",
+    "fitted_experiment": "fitting._fit",
     "bounded_levenberg_marquardt": "fitting._optimizer",
     "summary": "fitting._report",
     "likelihood_ratio": "fitting._uncertainty",

@@ -199,7 +199,7 @@ class FitResult:
     data: dict = dataclasses.field(default_factory=dict)
     # Per force curve fitted until the model's gap (``Run.force_until_gap_m``): that gap,
     # the samples fitted of those given, the last one's time and force, where the fitted
-    # model reaches the gap, and how many fits it took (``_ForceCuts.report``).
+    # model reaches the gap, and how many cuts and fits it took (``_ForceCuts.report``).
     force_cuts: dict = dataclasses.field(default_factory=dict)
 
 
@@ -287,14 +287,21 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     require_x64()
     started = time.perf_counter()
     say = progress or (lambda text: None)
-    result, timing = _fit_pass(experiment, settings, say, cache)
     cuts = _ForceCuts(experiment)
+    # A force cut's first fit only places the next cut (its numerical correction moves
+    # E by a fraction of a standard error, the cut by less than a sample): it skips the
+    # numerical check, and a fit with the check always follows.
+    unchecked = cuts.active and settings.numerical_check
+    result, timing = _fit_pass(
+        experiment, dataclasses.replace(settings, numerical_check=False) if unchecked
+        else settings, say, cache)
     while (cuts.active and math.isfinite(result.young_modulus_Pa)
-           and cuts.move(_model_cuts(experiment, result, cache), say)):
+           and (cuts.move(_model_cuts(experiment, result, cache), say) or unchecked)):
         experiment = cuts.apply(experiment, result)
         again, more = _fit_pass(experiment, cuts.restart(settings, result), say, cache)
         timing = [timing[0] + more[0], timing[1] + more[1]]
-        result = again
+        result, unchecked = again, False
+        cuts.fits += 1
     if cuts.active:
         result.force_cuts = cuts.report(experiment)
         result.warnings.extend(cuts.warnings)
@@ -388,7 +395,8 @@ class _ForceCuts:
     def __init__(self, experiment: Experiment):
         self.runs = {run.name: run for run in experiment.runs
                      if run.force_until_gap_m is not None}
-        self.passes = 1
+        self.passes = 1  # cuts fitted (the first, and each that moved)
+        self.fits = 1  # fits run
         self.stopped: dict = {}  # run name -> the model's stop time (s), or None
         self.warnings: list = []
 
@@ -465,7 +473,7 @@ class _ForceCuts:
                 "t_last_s": float(run.force_t_s[-1]) if n else None,
                 "force_last_N": float(run.force_N[-1]) if n else None,
                 "model_reaches_gap_at_s": self.stopped.get(run.name),
-                "fits": self.passes,
+                "cuts": self.passes, "fits": self.fits,
             }
         return out
 

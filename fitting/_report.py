@@ -252,13 +252,13 @@ def write_report(result, payload, plots: bool = True) -> str:
         lines += ["", "Force curves fitted until the model's minimum gap reaches a floor (the "
                       "cut moves with the fitted parameters):", "",
                   "| run | gap (nm) | samples fitted | of | last fitted t (s) | its force (N) "
-                  "| fitted model reaches the gap at (s) | fits |", "|---" * 8 + "|"]
+                  "| fitted model reaches the gap at (s) | cuts | fits |", "|---" * 9 + "|"]
         for name, c in result.force_cuts.items():
             reach = c["model_reaches_gap_at_s"]
             lines.append(f"| {name} | {c['until_gap_nm']:g} | {c['samples']} | {c['of']} | "
                          f"{c['t_last_s']:.6g} | {c['force_last_N']:.4g} | "
                          f"{'not within the curve' if reach is None else f'{reach:.6g}'} | "
-                         f"{c['fits']} |")
+                         f"{c['cuts']} | {c['fits']} |")
     lines += ["", f"- chi^2/dof = {result.chi2_per_dof:.4g}" + (
                   " (misfit)" if result.misfit else ""),
               f"- points: {result.n_points}, free parameters: {result.n_parameters}",

@@ -142,7 +142,9 @@ def test_force_fitted_until_the_models_gap_leaves_the_contact_out():
     _within(result.initial_gap_nm["run0"], truth["h00_nm"]["run0"],
             result.initial_gap_stderr_nm["run0"])
     cut = result.force_cuts["run0"]
-    assert cut["fits"] >= 2 and cut["until_gap_nm"] == 20.0, cut
+    assert cut["cuts"] >= 2 and cut["fits"] >= 2 and cut["until_gap_nm"] == 20.0, cut
+    # the first fit only placed the next cut; the result's fit was checked
+    assert result.numerical_check_passed, result.numerical_error
     assert cut["of"] == run.force_all_t_s.size and cut["samples"] < quarter
     # The cut ends where the truth's gap reaches 20 nm, to the fit's own criterion for
     # the cut to stay (2 samples, or 1 %), plus one sample for where the fitted model's
