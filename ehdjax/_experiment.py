@@ -184,7 +184,7 @@ class Run:
         with ``force_until_gap_m``)."""
         samples = int(min(max(samples, 0), self.force_all_t_s.size))
         return replace(self, force_t_s=_frozen(self.force_all_t_s[:samples]),
-                                   force_N=_frozen(self.force_all_N[:samples]))
+                       force_N=_frozen(self.force_all_N[:samples]))
 
     @property
     def max_approach_m(self) -> float:
@@ -636,24 +636,23 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
         first = next((v for _, v in schedule if v != 0.0), 0.0)
         gap_m, given = _gap_from_force(force_t, force_n, first, viscosity, radius_m,
                                        stiffness, path), False
-    if until is not None:
-        durations, velocities = zip(*schedule)
-        start = _rigid_start(t, (np.asarray(durations), np.asarray(velocities)), gap_m,
-                             viscosity, radius_m, stiffness, until, start)
-        force_t, force_n = _frozen(t[:start]), _frozen(f[:start])
     k_file = curve.spring_constant_N_per_m
     if stiffness is not None and k_file is not None and not (
             0.8 <= stiffness / k_file <= 1.25):
         _warn(f"{where}: afm: the file's spring constant {k_file:.4g} N/m differs from "
               f"[spring] stiffness_N_per_m = {stiffness:.4g}; the experiment file's is used")
-    return Run(index=index, name=path.stem, velocity_m_per_s=max(abs(v) for _, v in schedule),
-               t_s=_frozen(np.zeros(0)), r_m=_frozen(np.zeros(0)), h_m=_frozen(np.zeros(0)),
-               initial_gap_m=gap_m, initial_gap_given=given, motor_stop_s=None,
-               duration_s=None, profiles_path=None, schedule=schedule, force_t_s=force_t,
-               force_N=force_n, force_path=path, drive_path=path, drive_deviation_m=deviation,
-               force_until_gap_m=until,
-               force_all_t_s=_frozen(t if until is not None else np.zeros(0)),
-               force_all_N=_frozen(f[:end] if until is not None else np.zeros(0)))
+    run = Run(index=index, name=path.stem, velocity_m_per_s=max(abs(v) for _, v in schedule),
+              t_s=_frozen(np.zeros(0)), r_m=_frozen(np.zeros(0)), h_m=_frozen(np.zeros(0)),
+              initial_gap_m=gap_m, initial_gap_given=given, motor_stop_s=None,
+              duration_s=None, profiles_path=None, schedule=schedule, force_t_s=force_t,
+              force_N=force_n, force_path=path, drive_path=path, drive_deviation_m=deviation,
+              force_until_gap_m=until,
+              force_all_t_s=_frozen(t if until is not None else np.zeros(0)),
+              force_all_N=_frozen(f[:end] if until is not None else np.zeros(0)))
+    if until is not None:
+        run = run.cut_force(_rigid_start(t, run.segments, gap_m, viscosity, radius_m,
+                                         stiffness, until, start))
+    return run
 
 
 def _rigid_start(t: np.ndarray, segments, gap_m: float, viscosity: float, radius_m: float,
@@ -661,9 +660,11 @@ def _rigid_start(t: np.ndarray, segments, gap_m: float, viscosity: float, radius
     """The first pass of a force cut at the model's gap ``until`` (m): at most ``start``
     samples, and none after Reynolds' rigid sphere on the drive ``segments`` ((S,)
     durations s, (S,) velocities m/s), from ``gap_m`` (the h00 estimate),
-    reaches that gap. The rigid sphere is the stiff limit, whose gap closes first, so the
-    fit's first models (any E) stay above the gap over these samples; the fit then moves
-    the cut outward to where its own model reaches it."""
+    reaches that gap. The rigid sphere is the stiff limit: a film's deformation holds the
+    gap open (on the JPK test curve, films of 1e4-1e8 Pa reached 1 nm at most a sample
+    before it, on a 61-node grid, or later), and the fit's solver floor is a tenth of
+    the gap besides, so the first models stay above the floor over these samples; the
+    fit then moves the cut to where its own model reaches the gap."""
     from ._reynolds import rigid_gap
 
     if stiffness is None or not viscosity > 0:

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ehdjax._experiment import ExperimentError, load_experiment
+from ehdjax import SolverOptions
+from ehdjax._experiment import MODEL_GAP_FLOOR_M, ExperimentError, load_experiment
 from ehdjax._trajectory import record_noise, simplify
 
 AFM_FILE = Path(__file__).parent / "data" / "afm" / "fmt-jpk-fd_spot3-0192.jpk-force"
@@ -81,6 +82,12 @@ def test_drive_csv_with_wrong_columns_names_the_file(tmp_path):
                                        "initial_gap_nm = 3000\n")
     with pytest.raises(ExperimentError, match="drive.csv: line 1: header is missing column"):
         load_experiment(tmp_path / "exp.toml")
+
+
+def test_the_readers_default_cut_is_the_solvers_floor():
+    # An AFM curve's default cut is where the model's runs stop: the reader keeps its own
+    # copy of the solver's default floor (to import no solver), which must not drift.
+    assert MODEL_GAP_FLOOR_M == SolverOptions().min_gap_m
 
 
 def _afm_experiment(tmp_path, extra=""):
