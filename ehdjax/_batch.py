@@ -263,7 +263,17 @@ def _compiled_call(film, grid, options, args, cache):
     from ._exported import exported_jit
 
     key = (_FORMAT, repr(film), repr(grid), "default" if options is None else repr(options))
-    return exported_jit(lambda: _program(film, grid, options), args, key, cache)
+    # Kept for the process: a fit solves the same runs again (its force cuts, its plots),
+    # and each new jit would trace (or lower the exported program) once more.
+    shapes = tuple((tuple(a.shape), str(a.dtype)) for a in args)
+    memo = key + (shapes, None if cache is None else str(cache))
+    if memo not in _CALLS:
+        _CALLS[memo] = exported_jit(lambda: _program(film, grid, options), args, key, cache)
+    return _CALLS[memo]
+
+
+# The compiled runs programs of this process (``_compiled_call``).
+_CALLS: dict = {}
 
 
 def _callback_free():

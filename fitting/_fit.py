@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 
 from ehdjax._config import require_x64
-from ehdjax._experiment import Experiment, ExperimentError
+from ehdjax._experiment import MODEL_GAP_FLOOR_M, Experiment, ExperimentError
 from ehdjax._grid import make_grid
 from ehdjax._layout import run_sampling as sampling_for
 
@@ -232,7 +232,7 @@ class _Context:
         # A force fitted until the model's gap reaches g ends there, so that the fit's
         # steps near the cut do not run into the floor, the floor drops to g / 10.
         cuts = [run.force_until_gap_m for run in runs if run.force_until_gap_m is not None]
-        self.min_gap_m = 0.1 * min(cuts) if cuts else 1e-9
+        self.min_gap_m = 0.1 * min(cuts) if cuts else MODEL_GAP_FLOOR_M
         self.timing: dict = {}
         self.models: list[Model] = []
         self._grids: dict = {}
@@ -295,9 +295,11 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     result, timing = _fit_pass(
         experiment, dataclasses.replace(settings, numerical_check=False) if unchecked
         else settings, say, cache)
-    while (cuts.active and math.isfinite(result.young_modulus_Pa)
-           and (cuts.move(_model_cuts(experiment, result, cache), say) or unchecked)):
-        experiment = cuts.apply(experiment, result)
+    while cuts.active and math.isfinite(result.young_modulus_Pa):
+        moves = cuts.moved(experiment, _model_cuts(experiment, result, cache), say)
+        if not (moves or unchecked):
+            break
+        experiment = cuts.apply(experiment, moves, result)
         again, more = _fit_pass(experiment, cuts.restart(settings, result), say, cache)
         timing = [timing[0] + more[0], timing[1] + more[1]]
         result, unchecked = again, False
@@ -390,63 +392,58 @@ class _ForceCuts:
     (``Run.force_until_gap_m``): the samples used move with the fitted parameters, so
     the fit alternates between fitting a fixed set of samples and moving the cut to where
     the fitted model reaches the floor, until the cut stays (within 1 % of the samples,
-    or 2) or ``_MAX_CUT_PASSES`` moves."""
+    or 2) or has moved ``_MAX_CUT_PASSES`` times. The cuts themselves live in the
+    experiment's runs; this holds only the count and what the last look found."""
 
     def __init__(self, experiment: Experiment):
-        self.runs = {run.name: run for run in experiment.runs
-                     if run.force_until_gap_m is not None}
-        self.passes = 1  # cuts fitted (the first, and each that moved)
+        self.active = any(run.force_until_gap_m is not None for run in experiment.runs)
+        self.cuts = 1  # cuts fitted (the first, and each that moved)
         self.fits = 1  # fits run
-        self.stopped: dict = {}  # run name -> the model's stop time (s), or None
-        self.warnings: list = []
+        self.stopped: dict = {}  # run name -> where the fitted model reaches the gap (s)
+        self.warnings: list = []  # of the last look
 
-    @property
-    def active(self) -> bool:
-        return bool(self.runs)
-
-    def move(self, counts: dict, say) -> bool:
-        """Take the fitted model's cuts ``{name: (samples, t_stop or None, status)}``;
-        True when any moved enough to fit again."""
-        moved = []
-        for name, (n_new, t_stop, status) in counts.items():
-            run = self.runs[name]
-            n_old = run.force_t_s.size
+    def moved(self, experiment: Experiment, found: dict, say) -> dict:
+        """``{name: samples}`` of the cuts that move, from the fitted model's
+        ``found = {name: (samples, t_stop or None, status)}``; empty when none does or
+        the cut has moved ``_MAX_CUT_PASSES`` times already."""
+        runs = {run.name: run for run in experiment.runs}
+        self.warnings, moves = [], {}
+        for name, (n_new, t_stop, status) in found.items():
+            run = runs[name]
+            gap_nm, n_old = run.force_until_gap_m * 1e9, run.force_t_s.size
             self.stopped[name] = t_stop
             if status not in (0, 1):
                 self.warnings.append(
                     f"run {name}: the fitted model could not be solved over the whole force "
-                    "curve to find where its gap reaches "
-                    f"{run.force_until_gap_m * 1e9:g} nm; the fit keeps its first "
-                    f"{n_old} samples")
+                    f"curve to find where its gap reaches {gap_nm:g} nm; the fit keeps its "
+                    f"first {n_old} samples")
                 continue
             if n_new < 8:
-                self.warnings.append(
-                    f"run {name}: the fitted model's gap reaches "
-                    f"{run.force_until_gap_m * 1e9:g} nm after {n_new} samples; the fit "
-                    "keeps 8")
+                self.warnings.append(f"run {name}: the fitted model's gap reaches {gap_nm:g} "
+                                     f"nm after {n_new} samples; the fit keeps 8")
                 n_new = 8
             if abs(n_new - n_old) > max(2, 0.01 * n_old):
-                moved.append(name)
-                self.runs[name] = run.cut_force(n_new)
-                say(f"run {name}: the fitted model's gap reaches "
-                    f"{run.force_until_gap_m * 1e9:g} nm "
+                moves[name] = n_new
+                say(f"run {name}: the fitted model's gap reaches {gap_nm:g} nm "
                     + (f"at t = {t_stop:.4g} s" if t_stop is not None else "nowhere")
                     + f": the force is fitted over {n_new} of {run.force_all_t_s.size} "
                     f"samples (was {n_old})")
-        if moved and self.passes > _MAX_CUT_PASSES:
+        if moves and self.cuts > _MAX_CUT_PASSES:
             self.warnings.append(
                 f"the force curves' cut at the model's gap still moved after "
-                f"{_MAX_CUT_PASSES} refits ({', '.join(moved)}): the fit stops there")
-            return False
-        if moved:
-            self.passes += 1
-        return bool(moved)
+                f"{_MAX_CUT_PASSES} refits ({', '.join(moves)}): the fit stops there")
+            return {}
+        self.cuts += bool(moves)
+        return moves
 
-    def apply(self, experiment: Experiment, result) -> Experiment:
-        """The experiment with the new cuts, each free h00 starting at its fitted value."""
+    @staticmethod
+    def apply(experiment: Experiment, moves: dict, result) -> Experiment:
+        """The experiment with the cuts ``moves`` ({name: samples}), each free h00 starting
+        at its fitted value."""
         runs = []
         for run in experiment.runs:
-            run = self.runs.get(run.name, run)
+            if run.name in moves:
+                run = run.cut_force(moves[run.name])
             if not run.initial_gap_given and run.name in result.initial_gap_nm:
                 run = dataclasses.replace(run,
                                           initial_gap_m=result.initial_gap_nm[run.name] * 1e-9)
@@ -473,7 +470,7 @@ class _ForceCuts:
                 "t_last_s": float(run.force_t_s[-1]) if n else None,
                 "force_last_N": float(run.force_N[-1]) if n else None,
                 "model_reaches_gap_at_s": self.stopped.get(run.name),
-                "cuts": self.passes, "fits": self.fits,
+                "cuts": self.cuts, "fits": self.fits,
             }
         return out
 

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ehdjax as ej
-from ehdjax._experiment import ExperimentError
+from ehdjax._experiment import MODEL_GAP_FLOOR_M, ExperimentError
 from ehdjax._layout import experiment_grid as grid_for
 from ehdjax._layout import run_sampling as sampling_for
 from ehdjax._sampling import gap_at_points
@@ -253,7 +253,7 @@ class Tolerance(NamedTuple):
 
     rtol: float
     unroll_stages: bool = False
-    min_gap_m: float = 1e-9  # the runs' floor (``SolverOptions.min_gap_m``)
+    min_gap_m: float = MODEL_GAP_FLOOR_M  # the runs' floor (``SolverOptions.min_gap_m``)
 
     def options(self):
         return ej.SolverOptions(rtol=self.rtol, atol=self.rtol, adjoint="forward",
