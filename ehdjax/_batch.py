@@ -205,6 +205,35 @@ def simulate_runs(film: FilmSpec, rows: Sequence[Sequence[float]],
     from ._config import require_x64
 
     require_x64()
+    args, padded = _arguments(rows, times, grid, cache)
+    call = _compiled_call(film, grid, options, args, cache)
+    out = [np.asarray(x) for x in call(*args)]
+    results = []
+    for i, (_, keep) in enumerate(padded):
+        fields = dict(zip(_FIELDS, (x[i] for x in out)))
+        for name in ("h", "p", "w", "x0", "force", "valid"):
+            fields[name] = fields[name][keep]
+        results.append(RunResult(ts=np.asarray(times[i], dtype=np.float64), **fields))
+    return results
+
+
+def prepare_runs(film: FilmSpec, rows, times, grid, options=None, cache=None,
+                 priority: int = 0) -> None:
+    """Start building the program that ``simulate_runs`` of these arguments will run, in
+    the background where that is safe (``_exported.can_build_in_background``; else
+    nothing): its first call then waits for it instead of building its own. Builds of
+    a higher ``priority`` number wait for the others queued (``_exported.program``)."""
+    from ._exported import can_build_in_background
+
+    if can_build_in_background():
+        args, _ = _arguments(rows, times, grid, cache)
+        _compiled_call(film, grid, options, args, cache, background=True,
+                       priority=priority)
+
+
+def _arguments(rows, times, grid, cache):
+    """The program's arguments (params, schedules, padded save times, influence matrix)
+    and each run's (padded times, index of its own times in them)."""
     length = bucket_length(max(len(t) for t in times))
     padded = [pad_times(t, length) for t in times]
     n_seg = segment_length(max(seg[0].size for _, seg in rows))
@@ -213,18 +242,7 @@ def simulate_runs(film: FilmSpec, rows: Sequence[Sequence[float]],
     params = np.asarray([row for row, _ in rows], dtype=np.float64)
     schedules = np.stack([pad_segments(seg, n_seg, t[-1]) for (_, seg), t in zip(rows, times)])
     ts = np.stack([p for p, _ in padded])
-    matrix = _matrix(grid, cache)
-    args = (params, schedules, ts, matrix)
-    with _callback_free():
-        call = _compiled_call(film, grid, options, args, cache)
-        out = [np.asarray(x) for x in call(*args)]
-    results = []
-    for i, (_, keep) in enumerate(padded):
-        fields = dict(zip(_FIELDS, (x[i] for x in out)))
-        for name in ("h", "p", "w", "x0", "force", "valid"):
-            fields[name] = fields[name][keep]
-        results.append(RunResult(ts=np.asarray(times[i], dtype=np.float64), **fields))
-    return results
+    return (params, schedules, ts, _matrix(grid, cache)), padded
 
 
 def _matrix(grid, cache) -> np.ndarray:
@@ -256,24 +274,22 @@ def _matrix(grid, cache) -> np.ndarray:
     return matrix
 
 
-def _compiled_call(film, grid, options, args, cache):
-    """``fn(params, schedules, ts, matrix)``: from the exported program on disk when
-    there is one (``_exported.exported_jit``). Trace and call it inside
-    ``_callback_free()``."""
-    from ._exported import exported_jit
+def _compiled_call(film, grid, options, args, cache, background=False, priority=0):
+    """``fn(params, schedules, ts, matrix)``, kept for the process
+    (``_exported.program``: a fit solves the same runs again for its force cuts and its
+    plots) and read from the exported program on disk when there is one
+    (``_exported.exported_lower``). ``background=True`` queues the build, returns None."""
+    from ._exported import exported_lower, program
 
     key = (_FORMAT, repr(film), repr(grid), "default" if options is None else repr(options))
-    # Kept for the process: a fit solves the same runs again (its force cuts, its plots),
-    # and each new jit would trace (or lower the exported program) once more.
     shapes = tuple((tuple(a.shape), str(a.dtype)) for a in args)
-    memo = key + (shapes, None if cache is None else str(cache))
-    if memo not in _CALLS:
-        _CALLS[memo] = exported_jit(lambda: _program(film, grid, options), args, key, cache)
-    return _CALLS[memo]
 
+    def lower():
+        with _callback_free():
+            return exported_lower(lambda: _program(film, grid, options), args, key, cache)
 
-# The compiled runs programs of this process (``_compiled_call``).
-_CALLS: dict = {}
+    return program(("runs",) + key + (shapes, None if cache is None else str(cache)),
+                   lower, background, priority)
 
 
 def _callback_free():

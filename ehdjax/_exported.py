@@ -10,12 +10,22 @@ by everything the traced program depends on (the caller's key, the source of ehd
 of the caller's package, the versions of jax, jaxlib, equinox, diffrax, lineax and
 optimistix, the backend, the arguments' shapes and dtypes). Any failure to read or write
 one falls back to tracing, never to a wrong result.
+
+``program(key, lower)`` keeps each process's compiled programs by key, and can build one
+ahead of its use in the background (``background=True``): one thread traces and lowers
+the queued programs in turn (Python, which holds the GIL: two tracing at once are no
+faster than one), two threads compile them (XLA, without the GIL). So a fit's next
+programs build on other cores while its solves run on one.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import hashlib
+import heapq
+import itertools
 import os
+import threading
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -23,8 +33,10 @@ _FORMAT = "ehdjax-exported-1"
 
 
 def exported_jit(make_fn: Callable[[], Callable], example_args: Sequence, key: Sequence,
-                 cache, sources: Sequence[Path] = ()) -> Callable:
-    """``jax.jit(make_fn())``, read from ``cache`` when this program was exported before.
+                 cache, sources: Sequence[Path] = ()):
+    """``jax.jit(make_fn())`` compiled for ``example_args``, read from ``cache`` when this
+    program was exported before. Returns a ``jax.stages.Compiled``: call it with
+    arguments of the example's shapes and dtypes.
 
     Args:
         make_fn: builds the function (of arrays, or tuples of arrays, returning arrays);
@@ -35,10 +47,18 @@ def exported_jit(make_fn: Callable[[], Callable], example_args: Sequence, key: S
         cache: the folder (``ehdjax._config.cache_dir()``), or None for plain jit.
         sources: source folders besides ehdjax's whose code the program runs.
     """
+    return compile_lowered(exported_lower(make_fn, example_args, key, cache, sources))
+
+
+def exported_lower(make_fn: Callable[[], Callable], example_args: Sequence, key: Sequence,
+                   cache, sources: Sequence[Path] = ()):
+    """The first half of ``exported_jit``: the program traced (or read from ``cache``)
+    and lowered, a ``jax.stages.Lowered``. Tracing and lowering run Python and hold the
+    GIL; ``compile_lowered``, the second half, runs in XLA without it."""
     import jax
 
     if cache is None:
-        return jax.jit(make_fn())
+        return jax.jit(make_fn()).lower(*example_args)
     path = Path(cache) / "programs" / (_digest(key, example_args, sources) + ".jaxexport")
     exported = read_exported(path)
     if exported is None:
@@ -49,8 +69,29 @@ def exported_jit(make_fn: Callable[[], Callable], example_args: Sequence, key: S
             exported = export.export(jitted)(*example_args)
             write_atomically(path, exported.serialize())
         except Exception:  # e.g. no flatbuffers, a read-only cache: trace-only, correct
-            return jitted
-    return jax.jit(exported.call)
+            return jitted.lower(*example_args)
+    return jax.jit(exported.call).lower(*example_args)
+
+
+# XLA:CPU options for the solver's programs. The newer (MLIR) fusion emitters took 1.7x
+# as long to compile them as the classic ones (one residual program of the fit: 2.78 s
+# against 1.63 s; a cold ``fit-modulus --example`` 31 s against 22 s), and their code
+# ran no faster (the warm fit and the simulate program within noise of each other;
+# ``docs/numerics.md``). Both emitters are XLA's own; the option only picks one.
+_CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+def compile_lowered(lowered):
+    """``lowered.compile()``, on CPU with ``_CPU_COMPILER_OPTIONS``; a jaxlib that does
+    not know an option refuses it with an error, and then gets its defaults."""
+    import jax
+
+    if jax.default_backend() == "cpu":
+        try:
+            return lowered.compile(compiler_options=_CPU_COMPILER_OPTIONS)
+        except Exception:  # an unknown option (another jaxlib): compile as it comes
+            pass
+    return lowered.compile()
 
 
 def _digest(key, example_args, sources) -> str:
@@ -108,3 +149,113 @@ def write_atomically(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
     tmp.write_bytes(data)
     os.replace(tmp, path)
+
+
+# Compiled programs of this process: key -> Future of a ``jax.stages.Compiled``.
+_PROGRAMS: dict = {}
+_LOCK = threading.Lock()
+# Builds queued for the tracing thread: a heap of (priority, order, future, lower).
+_QUEUE: list = []
+_ORDER = itertools.count()
+_TRACING = [False]  # whether the tracing thread runs (it ends when the queue is empty)
+_COMPILERS: list = []  # the two compiling threads' executor, once started
+
+
+def program(key, lower: Callable, background: bool = False, priority: int = 0):
+    """The compiled program kept under ``key`` (hashable): built here by
+    ``compile_lowered(lower())`` the first time, or taken from (or waited for from) the
+    background. ``background=True`` only queues the build there and returns None; use
+    it only where ``can_build_in_background()``. Queued builds are traced lowest
+    ``priority`` first, in order within one. A failed build is not kept: the next call
+    tries again (and raises what the build raised)."""
+    with _LOCK:
+        future = _PROGRAMS.get(key)
+        new = future is None or future.cancelled()
+        if new:
+            future = _PROGRAMS[key] = concurrent.futures.Future()
+    if new:
+        if background:
+            _queue(priority, future, lower)
+        else:
+            _build_here(future, lower)
+    if background:
+        return None
+    try:
+        return future.result()
+    except BaseException:
+        with _LOCK:
+            if _PROGRAMS.get(key) is future:
+                del _PROGRAMS[key]
+        raise
+
+
+def can_build_in_background() -> bool:
+    """Whether programs may be traced on another thread: only where tracing needs no
+    patch of equinox's globals (``EQX_ON_ERROR=nan`` set before equinox loaded, as the
+    commands do; ``ehdjax._integrate._checks_without_callbacks``), since that patch is
+    process-wide and not safe across threads."""
+    return os.environ.get("EQX_ON_ERROR") == "nan"
+
+
+def cancel_pending() -> None:
+    """Drop every queued build that has not started: a fit that ended early never needs
+    them, and the process would otherwise wait for them at exit."""
+    with _LOCK:
+        for key, future in list(_PROGRAMS.items()):
+            if future.cancel():
+                del _PROGRAMS[key]
+
+
+def _build_here(future, lower) -> None:
+    if future.set_running_or_notify_cancel():
+        try:
+            future.set_result(compile_lowered(lower()))
+        except BaseException as err:  # handed to whoever waits for the program
+            future.set_exception(err)
+
+
+def _queue(priority: int, future, lower) -> None:
+    with _LOCK:
+        heapq.heappush(_QUEUE, (priority, next(_ORDER), future, lower))
+        if not _TRACING[0]:
+            _TRACING[0] = True
+            threading.Thread(target=_trace_queued, name="ehdjax-trace").start()
+
+
+def _trace_queued() -> None:
+    """The tracing thread: the queued builds in turn, until none is left."""
+    while True:
+        with _LOCK:
+            if not _QUEUE:
+                _TRACING[0] = False
+                return
+            _, _, future, lower = heapq.heappop(_QUEUE)
+        _trace_then_compile(future, lower)
+
+
+def _trace_then_compile(future, lower) -> None:
+    """On the tracing thread: lower, then hand the compile to a compiling thread."""
+    if not future.set_running_or_notify_cancel():
+        return
+    try:
+        lowered = lower()
+    except BaseException as err:
+        future.set_exception(err)
+        return
+
+    def finish():
+        try:
+            future.set_result(compile_lowered(lowered))
+        except BaseException as err:
+            future.set_exception(err)
+
+    _pool(_COMPILERS, 2).submit(finish)
+
+
+def _pool(holder: list, threads: int):
+    """The executor kept in ``holder``, started on first use."""
+    with _LOCK:
+        if not holder:
+            holder.append(concurrent.futures.ThreadPoolExecutor(
+                max_workers=threads, thread_name_prefix="ehdjax-build"))
+        return holder[0]

@@ -32,6 +32,7 @@ import numpy as np
 
 from ehdjax._config import require_x64
 from ehdjax._experiment import MODEL_GAP_FLOOR_M, Experiment, ExperimentError
+from ehdjax._exported import can_build_in_background, cancel_pending
 from ehdjax._grid import make_grid
 from ehdjax._layout import run_sampling as sampling_for
 
@@ -253,11 +254,16 @@ class _Context:
     def options(self, rtol: float) -> Tolerance:
         return Tolerance(rtol, self.settings.unroll_stages, self.min_gap_m)
 
-    def model(self, layout: Layout, fixed, n: int, rtol: float | None = None) -> Model:
-        m = Model(self.experiment, layout, self.batch, fixed, self.grid(n),
+    def model(self, layout: Layout, fixed, n: int, rtol: float | None = None,
+              grid=None, track: bool = True) -> Model:
+        """The model on n nodes (or on ``grid``, whose response goes with n), kept in
+        ``models`` for the timing unless ``track`` is False."""
+        m = Model(self.experiment, layout, self.batch, fixed,
+                  self.grid(n) if grid is None else grid,
                   self.options(self.settings.rtol if rtol is None else rtol), self.cache,
                   self.response_for(n))
-        self.models.append(m)
+        if track:
+            self.models.append(m)
         return m
 
     def timed(self, key: str):
@@ -292,6 +298,26 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     # E by a fraction of a standard error, the cut by less than a sample): it skips the
     # numerical check, and a fit with the check always follows.
     unchecked = cuts.active and settings.numerical_check
+    try:
+        result, timing, experiment = _passes(experiment, settings, say, cache, cuts,
+                                             unchecked)
+    finally:
+        cancel_pending()
+    if cuts.active:
+        result.force_cuts = cuts.report(experiment)
+        result.warnings.extend(cuts.warnings)
+        result.settings = dataclasses.asdict(settings)
+    result.wall_time_s = time.perf_counter() - started
+    merged, evaluations = timing
+    result.timing_s = dict(merged, evaluations=len(evaluations),
+                           evaluation_median_s=float(np.median(evaluations)) if evaluations
+                           else None)
+    return result
+
+
+def _passes(experiment, settings, say, cache, cuts, unchecked):
+    """The fit passes of ``fit`` (one, or more while force cuts move): (result, timing,
+    the experiment as last cut)."""
     result, timing = _fit_pass(
         experiment, dataclasses.replace(settings, numerical_check=False) if unchecked
         else settings, say, cache)
@@ -304,16 +330,7 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
         timing = [timing[0] + more[0], timing[1] + more[1]]
         result, unchecked = again, False
         cuts.fits += 1
-    if cuts.active:
-        result.force_cuts = cuts.report(experiment)
-        result.warnings.extend(cuts.warnings)
-        result.settings = dataclasses.asdict(settings)
-    result.wall_time_s = time.perf_counter() - started
-    merged, evaluations = timing
-    result.timing_s = dict(merged, evaluations=len(evaluations),
-                           evaluation_median_s=float(np.median(evaluations)) if evaluations
-                           else None)
-    return result
+    return result, timing, experiment
 
 
 def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache):
@@ -333,12 +350,16 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache):
     free_gap = settings.fit_initial_gap
     free_runs = tuple(i for i, run in enumerate(runs)
                       if (free_gap if free_gap is not None else not run.initial_gap_given))
-    with ctx.timed("start_scan"):
-        e_start = settings.young_modulus_start or _scan_young_modulus(ctx)
-    fits = {}
     elastic_layout = Layout(settings.fit_young_modulus, False, "fixed_tau", free_runs,
                             len(runs))
     viscous = settings.model != "elastic"
+    kv_mode = "fixed_eta" if settings.solid_viscosity_fixed is not None else "free"
+    kv_layout = Layout(settings.fit_young_modulus, True, kv_mode, free_runs, len(runs))
+    _prepare(ctx, elastic_layout if settings.solid_viscosity_fixed is None else None,
+             kv_layout if viscous else None)
+    with ctx.timed("start_scan"):
+        e_start = settings.young_modulus_start or _scan_young_modulus(ctx)
+    fits = {}
     elastic_fixed = (math.log(e_start), 0.0)
     if settings.solid_viscosity_fixed is None:  # a held eta_s has no elastic film to test
         say("elastic film:")
@@ -349,9 +370,7 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache):
                                            _start_theta(elastic_layout, e_start, None),
                                            check=not viscous)
     if viscous:
-        mode = "fixed_eta" if settings.solid_viscosity_fixed is not None else "free"
-        kv_layout = Layout(settings.fit_young_modulus, True, mode, free_runs, len(runs))
-        x_fixed = settings.solid_viscosity_fixed if mode == "fixed_eta" else 0.0
+        x_fixed = settings.solid_viscosity_fixed if kv_mode == "fixed_eta" else 0.0
         if "elastic" in fits:
             theta0 = _extend_with_tau(fits["elastic"], kv_layout)
             log_e0 = fits["elastic"].fixed[0]
@@ -381,6 +400,29 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache):
     with ctx.timed("bounds"):
         result = _summarise(ctx, fits, headline, lr)
     return result, [Counter(ctx.timing), [t for m in ctx.models for t in m.evaluation_times]]
+
+
+def _prepare(ctx: _Context, elastic: Layout | None, viscous: Layout | None) -> None:
+    """Queue the programs this pass will certainly need, in the order it needs them, to
+    be built in the background (``Model.prepare``) while the first ones solve: the
+    start scan's, the elastic and Kelvin-Voigt Jacobians on the fit's grid and, with the
+    numerical check, the headline (Kelvin-Voigt, else elastic) fit's refined residuals;
+    last, the program ``predict`` runs for that film on the fit's grid (the plots of a
+    fit come next). A cold fit builds about seven programs of 2-5 s each; most of that
+    now overlaps with the solves and with itself. The values are placeholders: programs
+    depend on shapes."""
+    n = ctx.settings.grid_n
+    if ctx.settings.young_modulus_start is None:
+        _scan_model(ctx).prepare("losses", count=_SCAN_LOG_E.size)
+    for layout in (elastic, viscous):
+        if layout is not None:
+            ctx.model(layout, (0.0, 0.0), n, track=False).prepare("jacobian")
+    headline = viscous if viscous is not None else elastic
+    if headline is not None and ctx.settings.numerical_check:
+        for model in _check_models(ctx, headline, (0.0, 0.0), n):
+            model.prepare("residuals")
+    if can_build_in_background() and ctx.runs:
+        _prepare_prediction(ctx.experiment, viscous is not None, n, ctx.cache)
 
 
 # The fit moves a force curve's cut to its model's gap at most this often.
@@ -682,12 +724,11 @@ def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
     (0.0005 nm at rtol 1e-6 on the paper scene) is corrected in full.
     """
     levels = (n, _refined(n), _refined(_refined(n)))
+    models = _check_models(ctx, layout, fixed, n)
+    for model in models[1:]:  # built while the first one solves
+        model.prepare("residuals")
     fine = []
-    for grid, rtol, level in ((ctx.grid(levels[1]), ctx.settings.rtol, levels[1]),
-                              (ctx.grid(levels[2]), ctx.settings.rtol, levels[2]),
-                              (wider(ctx.grid(n)), ctx.settings.rtol / 100.0, n)):
-        model = Model(ctx.experiment, layout, ctx.batch, fixed, grid, ctx.options(rtol),
-                      ctx.cache, ctx.response_for(level))
+    for model in models:
         ctx.models.append(model)
         loss, res = model.residuals(raw.theta)
         if not math.isfinite(loss):
@@ -699,6 +740,15 @@ def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
                                                  spacing[1] / spacing[2])
     c_domain = fine[2] - raw.residuals
     return c_spacing + c_domain, error + c_domain
+
+
+def _check_models(ctx: _Context, layout: Layout, fixed, n: int) -> list[Model]:
+    """The numerical check's models of a fit on n nodes: the spacing halved and halved
+    again at the fit's tolerance, and the domain doubled at 1/100 of it."""
+    rtol = ctx.settings.rtol
+    return [ctx.model(layout, fixed, _refined(n), track=False),
+            ctx.model(layout, fixed, _refined(_refined(n)), track=False),
+            ctx.model(layout, fixed, n, rtol / 100.0, grid=wider(ctx.grid(n)), track=False)]
 
 
 def _fit_viscous(ctx: _Context, layout: Layout, fixed, theta0, elastic: ModelFit | None
@@ -944,14 +994,23 @@ def _physical(mf: ModelFit, delta, ctx: _Context) -> dict:
 # --------------------------------------------------------------------------- start
 
 
+# The start scan's moduli: 1 kPa to 1 GPa, half a decade apart (natural logs).
+_SCAN_LOG_E = np.log(np.logspace(3, 9, 13))
+
+
+def _scan_model(ctx: _Context) -> Model:
+    """The start scan's model: the elastic film with every h00 as estimated, on a coarse
+    grid at a loose tolerance."""
+    layout = Layout(True, False, "fixed_tau", (), len(ctx.runs))
+    return Model(ctx.experiment, layout, ctx.batch, (0.0, 0.0), ctx.grid(61),
+                 Tolerance(1e-4, min_gap_m=ctx.min_gap_m), ctx.cache, ctx.response_for(61))
+
+
 def _scan_young_modulus(ctx: _Context) -> float:
     """Best elastic E on a log grid 1 kPa..1 GPa (coarse grid, loose tolerance, h00 as
     estimated), refined by a parabola through the best three; one batched call."""
-    layout = Layout(True, False, "fixed_tau", (), len(ctx.runs))
-    model = Model(ctx.experiment, layout, ctx.batch, (0.0, 0.0), ctx.grid(61),
-                  Tolerance(1e-4, min_gap_m=ctx.min_gap_m), ctx.cache, ctx.response_for(61))
-    candidates = np.log(np.logspace(3, 9, 13))
-    values = model.losses(candidates[:, None])
+    candidates = _SCAN_LOG_E
+    values = _scan_model(ctx).losses(candidates[:, None])
     if not np.any(np.isfinite(values)):
         raise RuntimeError("no modulus between 1 kPa and 1 GPa could simulate these runs")
     best = int(np.argmin(np.where(np.isfinite(values), values, np.inf)))
@@ -973,11 +1032,37 @@ def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float
     folder, keeps it between processes) on the fit's grid of ``grid_n`` nodes. Returns
     ``{run name: (sampling, RunResult, model gaps (P,) in m)}``.
     """
-    from ehdjax._batch import FilmSpec, run_parameters, simulate_runs
+    from ehdjax._batch import simulate_runs
+
+    runs, samplings, film, rows, grid = _prediction_inputs(
+        experiment, young_modulus, solid_viscosity, initial_gaps_nm, grid_n)
+    if not runs:
+        return {}
+    sols = simulate_runs(film, rows, [s.times for s in samplings], grid, cache=cache)
+    return {run.name: (s, sol, sol.gap_at(experiment.radius_m, s.time_index, s.r_m))
+            for run, s, sol in zip(runs, samplings, sols)}
+
+
+def _prepare_prediction(experiment: Experiment, kelvin_voigt: bool, grid_n: int,
+                        cache) -> None:
+    """Queue the program ``predict`` will run for this experiment's film (after every
+    build of the fit's own: ``priority=1``). Only shapes matter: placeholder values."""
+    from ehdjax._batch import prepare_runs
+
+    runs, samplings, film, rows, grid = _prediction_inputs(
+        experiment, 1e6, 1.0 if kelvin_voigt else None, None, grid_n)
+    if runs:
+        prepare_runs(film, rows, [s.times for s in samplings], grid, cache=cache,
+                     priority=1)
+
+
+def _prediction_inputs(experiment, young_modulus, solid_viscosity, initial_gaps_nm, grid_n):
+    """``predict``'s runs, their samplings, the film, the parameter rows and the grid."""
+    from ehdjax._batch import FilmSpec, run_parameters
 
     runs = [run for run in experiment.runs if run.has_data]
     if not runs:
-        return {}
+        return [], [], None, [], None
     grid = fit_grid(experiment, runs, grid_n)
     film = FilmSpec(layer=experiment.thickness_m is not None,
                     kelvin_voigt=solid_viscosity is not None)
@@ -989,6 +1074,4 @@ def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float
             experiment.viscosity_Pa_s, experiment.radius_m, experiment.stiffness_N_per_m,
             run.segments, gap, young_modulus, experiment.poisson_ratio,
             experiment.thickness_m, solid_viscosity))
-    sols = simulate_runs(film, rows, [s.times for s in samplings], grid, cache=cache)
-    return {run.name: (s, sol, sol.gap_at(experiment.radius_m, s.time_index, s.r_m))
-            for run, s, sol in zip(runs, samplings, sols)}
+    return runs, samplings, film, rows, grid

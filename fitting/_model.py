@@ -15,8 +15,8 @@ Three programs share one per-run residual function (``Model.jacobian``, ``.resid
 - theta -> (loss, r), no derivatives (the numerical check's refined grids);
 - (K, n_theta) thetas -> (K,) losses in one call (the start scans).
 Each is kept on disk as a ``jax.export`` artifact (``ehdjax._exported``) when a cache
-folder is given. A failed solve anywhere makes the loss +inf (and zeroes r and J), never
-NaN.
+folder is given, and ``Model.prepare`` builds one in the background ahead of its use. A
+failed solve anywhere makes the loss +inf (and zeroes r and J), never NaN.
 """
 
 from __future__ import annotations
@@ -398,27 +398,31 @@ def _without_callbacks():
     return _checks_without_callbacks()
 
 
-# Compiled programs of this process, by (kind, structure, layout, grid, options, shapes,
-# cache): a fit calls each many times, and the tests run many fits.
-_COMPILED: dict = {}
-
-
-def _compiled(kind: str, structure, layout, grid, options, spec, args, cache):
-    from ehdjax._exported import exported_jit
+def _compiled(kind: str, structure, layout, grid, options, spec, args, cache,
+              background: bool = False):
+    """The compiled program of ``kind`` for ``args``, kept for the process
+    (``ehdjax._exported.program``): a fit calls each many times, the tests run many
+    fits, and a fit builds the programs it needs next in the background (``prepare``)."""
+    from ehdjax._exported import exported_lower, program
 
     shapes = tuple(jax.tree_util.tree_leaves(jax.tree_util.tree_map(
         lambda a: (tuple(a.shape), str(a.dtype)), args)))
     key = (kind, structure, layout, grid, options, spec, shapes, cache)
-    if key not in _COMPILED:
+
+    def lower():
         def make():
             if kind == "jacobian":
                 return _jacobian_program(structure, layout, grid, options, spec)
             return _residual_program(structure, layout, grid, options, spec)[
                 kind == "losses"]
 
-        _COMPILED[key] = exported_jit(make, args, key[:-1], cache,
-                                      sources=[Path(__file__).parent])
-    return _COMPILED[key]
+        # The whole program is traced without host callbacks, so that the persistent
+        # cache can keep it.
+        with _without_callbacks():
+            return exported_lower(make, args, key[:-1], cache,
+                                  sources=[Path(__file__).parent])
+
+    return program(("fitting",) + key, lower, background)
 
 
 class Model:
@@ -455,16 +459,28 @@ class Model:
         """Losses (K,) of K parameter vectors (K, n_theta), in one compiled call."""
         return self._call("losses", np.asarray(thetas, dtype=np.float64))[0]
 
+    def prepare(self, kind: str, count: int | None = None) -> None:
+        """Start building the program of ``kind`` ("jacobian", "residuals", or "losses"
+        of ``count`` parameter vectors) in the background, where programs may be
+        traced there (``ehdjax._exported.can_build_in_background``); the first call of
+        that kind then waits for it instead of building its own."""
+        from ehdjax._exported import can_build_in_background
+
+        if can_build_in_background():
+            shape = (self.layout.size,) if count is None else (count, self.layout.size)
+            _compiled(kind, self.structure, self.layout, self.grid, self.options,
+                      self.spec, self._args(np.zeros(shape)), self.cache, background=True)
+
+    def _args(self, theta):
+        batch = () if self.batch is None else tuple(self.batch)
+        return (theta, batch, tuple(self.apparatus), self.fixed, self.response)
+
     def _call(self, kind, theta):
         start = time.perf_counter()
-        batch = () if self.batch is None else tuple(self.batch)
-        args = (theta, batch, tuple(self.apparatus), self.fixed, self.response)
-        # The whole program traces without host callbacks, so the persistent cache
-        # can keep it (derivative rules are traced after simulate returns).
-        with _without_callbacks():
-            program = _compiled(kind, self.structure, self.layout, self.grid, self.options,
-                                self.spec, args, self.cache)
-            out = jax.block_until_ready(program(*args))
+        args = self._args(theta)
+        program = _compiled(kind, self.structure, self.layout, self.grid, self.options,
+                            self.spec, args, self.cache)
+        out = jax.block_until_ready(program(*args))
         self.evaluation_times.append(time.perf_counter() - start)
         out = out if isinstance(out, tuple) else (out,)
         return tuple(float(o) if o.ndim == 0 else np.asarray(o) for o in out)

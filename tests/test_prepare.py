@@ -1,0 +1,114 @@
+"""Programs built ahead of their use, in the background (``Model.prepare``).
+
+A fit queues the programs it will need next so that they compile on another core while
+its solves run; the first call of a prepared kind must then use that very program (not
+build its own), give the same numbers as one built in the foreground, and a queued build
+that is cancelled must leave nothing behind that a later call could trip on. The
+commands' processes (``tests/test_fit_cli.py``) run whole fits this way.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+import fitting
+from ehdjax import _exported
+from fitting._fit import FitSettings, _Context
+from fitting._parameters import Layout
+
+GRIDS = (31, 41, 51)  # small: each is its own program (a few seconds to build)
+
+
+@pytest.fixture(scope="module")
+def context():
+    experiment = fitting.load_experiment(fitting.EXAMPLE)
+    return _Context(experiment, list(experiment.runs), [], FitSettings(), lambda _: None,
+                    None)
+
+
+def _model_on(ctx, n):
+    layout = Layout(True, False, "fixed_tau", (), len(ctx.runs))
+    return ctx.model(layout, (math.log(1.08e6), 0.0), n, track=False)
+
+
+def _entries(model):
+    """The process's residual programs (futures) of this model's grid, by key."""
+    return {key: future for key, future in _exported._PROGRAMS.items()
+            if key[0] == "fitting" and key[1] == "residuals" and key[4] == model.grid}
+
+
+def test_prepared_program_is_used_and_a_cancelled_one_is_rebuilt(context, monkeypatch):
+    monkeypatch.setattr(_exported, "can_build_in_background", lambda: True)
+    models = [_model_on(context, n) for n in GRIDS]
+    theta = np.array([math.log(1.08e6)])
+    models[0].prepare("residuals")
+    (first,) = _entries(models[0]).values()
+    deadline = time.monotonic() + 120
+    while not (first.running() or first.done()) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert first.running() or first.done(), "the tracing thread never started the build"
+    # One thread traces the queued builds in turn: these two wait behind the first, so
+    # cancelling drops them (and only what had not started).
+    for model in models[1:]:
+        model.prepare("residuals")
+    _exported.cancel_pending()
+    assert _entries(models[0]) == {next(iter(_entries(models[0]))): first}
+    assert _entries(models[1]) == {} and _entries(models[2]) == {}, \
+        "a queued build was neither cancelled nor dropped"
+
+    loss, res = models[0].residuals(theta)
+    assert next(iter(_entries(models[0]).values())) is first  # the background's program
+    assert first.done() and not first.cancelled()
+    assert math.isfinite(loss) and res.shape[0] > 0
+
+    # A cancelled one builds in the foreground on its first call.
+    loss_c, _ = models[2].residuals(theta)
+    assert math.isfinite(loss_c)
+
+    # Built again in the foreground, the same program gives the same residuals: the
+    # background changed where it compiled, not what.
+    _exported._PROGRAMS.pop(next(iter(_entries(models[0]))))
+    monkeypatch.setattr(_exported, "can_build_in_background", lambda: False)
+    again = _model_on(context, GRIDS[0])
+    again.prepare("residuals")  # refused: nothing queued
+    assert _entries(again) == {}
+    loss_f, res_f = again.residuals(theta)
+    np.testing.assert_array_equal(res_f, res)
+    assert loss_f == loss
+
+
+def test_queued_builds_trace_by_priority_then_in_order():
+    # The fit queues its own programs at priority 0 and the prediction's at 1, so the
+    # plots' program never delays a program the fit waits for.
+    import threading
+
+    import jax
+
+    release, order = threading.Event(), []
+
+    def lower_as(name, wait=False):
+        def lower():
+            if wait:
+                release.wait(60)
+            order.append(name)
+            return jax.jit(lambda x: x * 2.0).lower(np.ones(2))
+        return lower
+
+    keys = [("test-priority", name) for name in ("block", "late", "first", "second")]
+    _exported.program(keys[0], lower_as("block", wait=True), background=True)
+    deadline = time.monotonic() + 60
+    while not _exported._PROGRAMS[keys[0]].running() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    _exported.program(keys[1], lower_as("late"), background=True, priority=1)
+    _exported.program(keys[2], lower_as("first"), background=True)
+    _exported.program(keys[3], lower_as("second"), background=True)
+    release.set()
+    compiled = [_exported.program(key, None) for key in keys]  # waits for each
+    assert order == ["block", "first", "second", "late"]
+    assert all(np.allclose(c(np.ones(2)), 2.0) for c in compiled)
+    for key in keys:
+        _exported._PROGRAMS.pop(key)
