@@ -79,18 +79,22 @@ def exported_lower(make_fn: Callable[[], Callable], example_args: Sequence, key:
 # ran no faster (the warm fit and the simulate program within noise of each other;
 # ``docs/numerics.md``). Both emitters are XLA's own; the option only picks one.
 _CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+_OPTIONS_REFUSED: list = []  # non-empty once this jaxlib refused them
 
 
 def compile_lowered(lowered):
-    """``lowered.compile()``, on CPU with ``_CPU_COMPILER_OPTIONS``; a jaxlib that does
-    not know an option refuses it with an error, and then gets its defaults."""
+    """``lowered.compile()``, on CPU with ``_CPU_COMPILER_OPTIONS``. A jaxlib that does
+    not know an option refuses it (an error naming it): then this and every later
+    compile of the process gets the defaults. Any other error is the program's own."""
     import jax
 
-    if jax.default_backend() == "cpu":
+    if jax.default_backend() == "cpu" and not _OPTIONS_REFUSED:
         try:
             return lowered.compile(compiler_options=_CPU_COMPILER_OPTIONS)
-        except Exception:  # an unknown option (another jaxlib): compile as it comes
-            pass
+        except Exception as err:
+            if not any(name in str(err) for name in _CPU_COMPILER_OPTIONS):
+                raise
+            _OPTIONS_REFUSED.append(True)
     return lowered.compile()
 
 
@@ -158,7 +162,14 @@ _LOCK = threading.Lock()
 _QUEUE: list = []
 _ORDER = itertools.count()
 _TRACING = [False]  # whether the tracing thread runs (it ends when the queue is empty)
+_QUEUED_BY: dict = {}  # future -> the thread that queued it (``cancel_pending``)
 _COMPILERS: list = []  # the two compiling threads' executor, once started
+
+
+class _NotHere(Exception):
+    """The tracing thread cannot trace this program as its caller would (JAX is not in
+    float64 there: the caller's float64 is a thread-local setting); the caller builds
+    it itself."""
 
 
 def program(key, lower: Callable, background: bool = False, priority: int = 0):
@@ -173,6 +184,8 @@ def program(key, lower: Callable, background: bool = False, priority: int = 0):
         new = future is None or future.cancelled()
         if new:
             future = _PROGRAMS[key] = concurrent.futures.Future()
+            if background:
+                _QUEUED_BY[future] = threading.get_ident()
     if new:
         if background:
             _queue(priority, future, lower)
@@ -182,6 +195,11 @@ def program(key, lower: Callable, background: bool = False, priority: int = 0):
         return None
     try:
         return future.result()
+    except _NotHere:
+        with _LOCK:
+            if _PROGRAMS.get(key) is future:
+                del _PROGRAMS[key]
+        return program(key, lower)
     except BaseException:
         with _LOCK:
             if _PROGRAMS.get(key) is future:
@@ -198,12 +216,16 @@ def can_build_in_background() -> bool:
 
 
 def cancel_pending() -> None:
-    """Drop every queued build that has not started: a fit that ended early never needs
-    them, and the process would otherwise wait for them at exit."""
+    """Drop every build this thread queued that has not started: a fit that ended early
+    never needs them, and the process would otherwise wait for them at exit. (Builds
+    another thread queued are its own: a fit running beside this one still waits for
+    them.)"""
+    me = threading.get_ident()
     with _LOCK:
         for key, future in list(_PROGRAMS.items()):
-            if future.cancel():
+            if _QUEUED_BY.get(future) == me and future.cancel():
                 del _PROGRAMS[key]
+                del _QUEUED_BY[future]
 
 
 def _build_here(future, lower) -> None:
@@ -217,9 +239,17 @@ def _build_here(future, lower) -> None:
 def _queue(priority: int, future, lower) -> None:
     with _LOCK:
         heapq.heappush(_QUEUE, (priority, next(_ORDER), future, lower))
-        if not _TRACING[0]:
-            _TRACING[0] = True
-            threading.Thread(target=_trace_queued, name="ehdjax-trace").start()
+        if _TRACING[0]:
+            return
+        _TRACING[0] = True
+    try:
+        threading.Thread(target=_trace_queued, name="ehdjax-trace").start()
+    except RuntimeError:  # no thread now (at interpreter exit): the callers build them
+        with _LOCK:
+            _TRACING[0] = False
+            while _QUEUE:
+                _, _, waiting, _ = heapq.heappop(_QUEUE)
+                _refuse(waiting)
 
 
 def _trace_queued() -> None:
@@ -230,11 +260,24 @@ def _trace_queued() -> None:
                 _TRACING[0] = False
                 return
             _, _, future, lower = heapq.heappop(_QUEUE)
+            _QUEUED_BY.pop(future, None)
         _trace_then_compile(future, lower)
 
 
+def _refuse(future) -> None:
+    if future.set_running_or_notify_cancel():
+        future.set_exception(_NotHere())
+
+
 def _trace_then_compile(future, lower) -> None:
-    """On the tracing thread: lower, then hand the compile to a compiling thread."""
+    """On the tracing thread: lower, then hand the compile to a compiling thread (or,
+    at interpreter exit, when none may start, compile here)."""
+    import jax
+    import numpy as np
+
+    if jax.dtypes.canonicalize_dtype(np.float64) != np.float64:
+        _refuse(future)
+        return
     if not future.set_running_or_notify_cancel():
         return
     try:
@@ -249,7 +292,10 @@ def _trace_then_compile(future, lower) -> None:
         except BaseException as err:
             future.set_exception(err)
 
-    _pool(_COMPILERS, 2).submit(finish)
+    try:
+        _pool(_COMPILERS, 2).submit(finish)
+    except RuntimeError:  # "cannot schedule new futures after interpreter shutdown"
+        finish()
 
 
 def _pool(holder: list, threads: int):

@@ -32,7 +32,7 @@ import numpy as np
 
 from ehdjax._config import require_x64
 from ehdjax._experiment import MODEL_GAP_FLOOR_M, Experiment, ExperimentError
-from ehdjax._exported import can_build_in_background, cancel_pending
+from ehdjax._exported import cancel_pending
 from ehdjax._grid import make_grid
 from ehdjax._layout import run_sampling as sampling_for
 
@@ -280,12 +280,16 @@ class _Context:
 
 
 def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
-        progress: Callable[[str], None] | None = None, cache=None) -> FitResult:
+        progress: Callable[[str], None] | None = None, cache=None,
+        prepare_prediction: bool = False) -> FitResult:
     """Fit the film of ``experiment`` to its measured profiles and force curves (all runs
     jointly, each data type weighed by its own noise: ``fitting._data``).
 
     ``progress`` receives one line per iteration; ``cache`` is a folder that keeps the
     compiled programs between processes (``ehdjax._config.cache_dir()``; None: none).
+    ``prepare_prediction``: the caller will call ``predict`` with the result (to plot
+    it), so its program is built in the background while the fit runs, where programs
+    are built there (``ehdjax._exported.can_build_in_background``).
 
     Raises ``ExperimentError`` when a run has no data to fit (profiles or force),
     ``RuntimeError`` when the model cannot simulate the runs at any start value.
@@ -300,7 +304,7 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     unchecked = cuts.active and settings.numerical_check
     try:
         result, timing, experiment = _passes(experiment, settings, say, cache, cuts,
-                                             unchecked)
+                                             unchecked, prepare_prediction)
     finally:
         cancel_pending()
     if cuts.active:
@@ -315,27 +319,29 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     return result
 
 
-def _passes(experiment, settings, say, cache, cuts, unchecked):
+def _passes(experiment, settings, say, cache, cuts, unchecked, prediction):
     """The fit passes of ``fit`` (one, or more while force cuts move): (result, timing,
     the experiment as last cut)."""
     result, timing = _fit_pass(
         experiment, dataclasses.replace(settings, numerical_check=False) if unchecked
-        else settings, say, cache)
+        else settings, say, cache, prediction)
     while cuts.active and math.isfinite(result.young_modulus_Pa):
         moves = cuts.moved(experiment, _model_cuts(experiment, result, cache), say)
         if not (moves or unchecked):
             break
         experiment = cuts.apply(experiment, moves, result)
-        again, more = _fit_pass(experiment, cuts.restart(settings, result), say, cache)
+        again, more = _fit_pass(experiment, cuts.restart(settings, result), say, cache,
+                                prediction)
         timing = [timing[0] + more[0], timing[1] + more[1]]
         result, unchecked = again, False
         cuts.fits += 1
     return result, timing, experiment
 
 
-def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache):
+def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache,
+              prediction: bool = False):
     """One fit of the experiment's data as they are cut: (result, [timing dict,
-    evaluation times])."""
+    evaluation times]). ``prediction``: build ``predict``'s program ahead too."""
     for run in experiment.runs:
         if not (run.has_data or run.has_response):
             raise ExperimentError(
@@ -356,7 +362,7 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache):
     kv_mode = "fixed_eta" if settings.solid_viscosity_fixed is not None else "free"
     kv_layout = Layout(settings.fit_young_modulus, True, kv_mode, free_runs, len(runs))
     _prepare(ctx, elastic_layout if settings.solid_viscosity_fixed is None else None,
-             kv_layout if viscous else None)
+             kv_layout if viscous else None, prediction)
     with ctx.timed("start_scan"):
         e_start = settings.young_modulus_start or _scan_young_modulus(ctx)
     fits = {}
@@ -395,6 +401,8 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache):
         headline = "elastic" if settings.model == "elastic" else "kelvin-voigt"
     if headline not in fits:  # a held eta_s skips the elastic fit
         headline = "kelvin-voigt"
+    if prediction:  # the film or the grid may differ from the guess at the start
+        _prepare_prediction(ctx, headline == "kelvin-voigt", fits[headline].grid_n)
     say(f"model: {headline}" + (f" (likelihood-ratio p = {lr['p_value']:.3g})"
                                  if "p_value" in lr else ""))
     with ctx.timed("bounds"):
@@ -402,15 +410,16 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache):
     return result, [Counter(ctx.timing), [t for m in ctx.models for t in m.evaluation_times]]
 
 
-def _prepare(ctx: _Context, elastic: Layout | None, viscous: Layout | None) -> None:
+def _prepare(ctx: _Context, elastic: Layout | None, viscous: Layout | None,
+             prediction: bool) -> None:
     """Queue the programs this pass will certainly need, in the order it needs them, to
     be built in the background (``Model.prepare``) while the first ones solve: the
     start scan's, the elastic and Kelvin-Voigt Jacobians on the fit's grid and, with the
     numerical check, the headline (Kelvin-Voigt, else elastic) fit's refined residuals;
-    last, the program ``predict`` runs for that film on the fit's grid (the plots of a
-    fit come next). A cold fit builds about seven programs of 2-5 s each; most of that
-    now overlaps with the solves and with itself. The values are placeholders: programs
-    depend on shapes."""
+    last, with ``prediction``, the program ``predict`` runs for that film on the fit's
+    grid. A cold fit builds about seven programs of 2-5 s each; most of that now overlaps
+    with the solves and with itself. The values are placeholders: programs depend on
+    shapes."""
     n = ctx.settings.grid_n
     if ctx.settings.young_modulus_start is None:
         _scan_model(ctx).prepare("losses", count=_SCAN_LOG_E.size)
@@ -421,8 +430,8 @@ def _prepare(ctx: _Context, elastic: Layout | None, viscous: Layout | None) -> N
     if headline is not None and ctx.settings.numerical_check:
         for model in _check_models(ctx, headline, (0.0, 0.0), n):
             model.prepare("residuals")
-    if can_build_in_background() and ctx.runs:
-        _prepare_prediction(ctx.experiment, viscous is not None, n, ctx.cache)
+    if prediction:
+        _prepare_prediction(ctx, viscous is not None, n)
 
 
 # The fit moves a force curve's cut to its model's gap at most this often.
@@ -660,6 +669,8 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
         ctx.say(f"  numerical error {ratio:.2g} of a standard error: continuing on the "
                 f"finer grid N = {finer}")
         n, theta, correction = finer, fixed_fit.theta, None
+        for model in _check_models(ctx, layout, fixed, n):  # built while the fit runs
+            model.prepare("residuals")
 
 
 # p-value below which the viscous term counts as decisively supported: the elastic film's
@@ -1043,16 +1054,18 @@ def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float
             for run, s, sol in zip(runs, samplings, sols)}
 
 
-def _prepare_prediction(experiment: Experiment, kelvin_voigt: bool, grid_n: int,
-                        cache) -> None:
-    """Queue the program ``predict`` will run for this experiment's film (after every
-    build of the fit's own: ``priority=1``). Only shapes matter: placeholder values."""
+def _prepare_prediction(ctx: _Context, kelvin_voigt: bool, grid_n: int) -> None:
+    """Queue the program ``predict`` will run for this pass's experiment and film on
+    ``grid_n`` nodes, after every build of the fit's own (``priority=1``). Only shapes
+    matter: placeholder values."""
     from ehdjax._batch import prepare_runs
 
+    if not ctx.runs:
+        return
     runs, samplings, film, rows, grid = _prediction_inputs(
-        experiment, 1e6, 1.0 if kelvin_voigt else None, None, grid_n)
+        ctx.experiment, 1e6, 1.0 if kelvin_voigt else None, None, grid_n)
     if runs:
-        prepare_runs(film, rows, [s.times for s in samplings], grid, cache=cache,
+        prepare_runs(film, rows, [s.times for s in samplings], grid, cache=ctx.cache,
                      priority=1)
 
 

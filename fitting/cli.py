@@ -160,7 +160,8 @@ def _run(args) -> int:
 
         threading.Thread(target=preload_plotting, daemon=True).start()
     try:
-        result = fit(experiment, settings, progress=say, cache=cache_dir())
+        result = fit(experiment, settings, progress=say, cache=cache_dir(),
+                     prepare_prediction=not args.no_plots)
     except ExperimentError as err:
         raise UsageError(str(err)) from None
     except RuntimeError as err:  # the model cannot simulate these runs: no result

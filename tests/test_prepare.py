@@ -20,7 +20,7 @@ from ehdjax import _exported
 from fitting._fit import FitSettings, _Context
 from fitting._parameters import Layout
 
-GRIDS = (31, 41, 51)  # small: each is its own program (a few seconds to build)
+GRIDS = (21, 31, 41)  # small: each is its own program (a few seconds to build)
 
 
 @pytest.fixture(scope="module")
@@ -41,28 +41,52 @@ def _entries(model):
             if key[0] == "fitting" and key[1] == "residuals" and key[4] == model.grid}
 
 
+def _blocker():
+    """Queue a build that holds the tracing thread until released: (release, key)."""
+    import threading
+
+    import jax
+
+    release = threading.Event()
+
+    def lower():
+        release.wait(60)
+        return jax.jit(lambda x: x + 1.0).lower(np.ones(1))
+
+    key = ("test-blocker", time.monotonic())
+    _exported.program(key, lower, background=True)
+    deadline = time.monotonic() + 60
+    while not _exported._PROGRAMS[key].running() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert _exported._PROGRAMS[key].running(), "the tracing thread never started"
+    return release, key
+
+
 def test_prepared_program_is_used_and_a_cancelled_one_is_rebuilt(context, monkeypatch):
+    # Forced on in this process (which did not set EQX_ON_ERROR=nan): the tracing
+    # thread then patches equinox's globals while it traces, and nothing else traces
+    # meanwhile here.
     monkeypatch.setattr(_exported, "can_build_in_background", lambda: True)
     models = [_model_on(context, n) for n in GRIDS]
     theta = np.array([math.log(1.08e6)])
-    models[0].prepare("residuals")
-    (first,) = _entries(models[0]).values()
-    deadline = time.monotonic() + 120
-    while not (first.running() or first.done()) and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert first.running() or first.done(), "the tracing thread never started the build"
-    # One thread traces the queued builds in turn: these two wait behind the first, so
-    # cancelling drops them (and only what had not started).
+    # One thread traces the queued builds in turn: while it is held, these wait, and
+    # cancelling drops them (and nothing that had started).
+    release, blocker = _blocker()
     for model in models[1:]:
         model.prepare("residuals")
     _exported.cancel_pending()
-    assert _entries(models[0]) == {next(iter(_entries(models[0]))): first}
     assert _entries(models[1]) == {} and _entries(models[2]) == {}, \
         "a queued build was neither cancelled nor dropped"
+    assert _exported._PROGRAMS[blocker].running()
+    release.set()
+    _exported.program(blocker, None)  # waits for it
+    _exported._PROGRAMS.pop(blocker)
 
+    models[0].prepare("residuals")
+    (first,) = _entries(models[0]).values()
     loss, res = models[0].residuals(theta)
-    assert next(iter(_entries(models[0]).values())) is first  # the background's program
-    assert first.done() and not first.cancelled()
+    (used,) = _entries(models[0]).values()  # one program: the call built none of its own
+    assert used is first and first.done() and not first.cancelled()
     assert math.isfinite(loss) and res.shape[0] > 0
 
     # A cancelled one builds in the foreground on its first call.
@@ -79,6 +103,30 @@ def test_prepared_program_is_used_and_a_cancelled_one_is_rebuilt(context, monkey
     loss_f, res_f = again.residuals(theta)
     np.testing.assert_array_equal(res_f, res)
     assert loss_f == loss
+
+
+def test_a_fit_and_its_prediction_use_only_programs_it_prepared(monkeypatch):
+    # Every program a fit calls, the numerical check's included, and the one predict
+    # runs for its plots, must be the one queued at the start: a prepared program that
+    # differed in any key (grid, tolerance, shapes, film) would be built a second time,
+    # here, in the foreground.
+    monkeypatch.setattr(_exported, "can_build_in_background", lambda: True)
+    built_here = []
+    original = _exported._build_here
+    monkeypatch.setattr(_exported, "_build_here",
+                        lambda future, lower: (built_here.append(1), original(future, lower)))
+    experiment = fitting.load_experiment(fitting.EXAMPLE)
+    # 41 nodes pass the numerical check as they are (a finer grid's Jacobian would be
+    # built when the check asks for it, in the foreground).
+    result = fitting.fit(experiment, FitSettings(grid_n=41, model="elastic"),
+                         prepare_prediction=True)
+    assert result.grid_n == 41
+    assert result.converged and result.numerical_check_passed is not None
+    predictions = fitting.predict(fitting.fitted_experiment(experiment, result),
+                                  result.young_modulus_Pa, None, result.initial_gap_nm,
+                                  result.grid_n)
+    assert set(predictions) == {run.name for run in experiment.runs}
+    assert built_here == [], f"{len(built_here)} program(s) built outside the background"
 
 
 def test_queued_builds_trace_by_priority_then_in_order():
