@@ -144,6 +144,9 @@ def main(argv=None) -> int:
     except (UsageError, OutputExistsError) as err:
         print(f"ehdjax: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: the output folder is written whole or not at all
+        print(f"ehdjax: interrupted; {args.out} left as it was", file=sys.stderr)
+        return 130
     return 2
 
 

@@ -83,6 +83,9 @@ def main(argv=None) -> int:
     except UsageError as err:
         print(f"fit-modulus: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: the output folder is written whole or not at all
+        print(f"fit-modulus: interrupted; {args.out} left as it was", file=sys.stderr)
+        return 130
 
 
 def _settings(args):

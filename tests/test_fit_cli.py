@@ -131,6 +131,31 @@ def test_killed_run_leaves_old_result_or_nothing(example, tmp_path):
             assert not out.exists()
 
 
+def test_ctrl_c_says_so_in_one_line_and_leaves_the_old_result(example, tmp_path):
+    # SIGINT while the fit runs: one line, exit 130, no traceback, the old folder as it
+    # was (the programs still being built in the background do not keep it running on).
+    tmp, cache, _, _ = example
+    out = tmp_path / "interrupted"
+    out.mkdir()
+    (out / "report.md").write_text("old")
+    env = dict(os.environ, EHDJAX_CACHE_DIR=str(cache))
+    child = subprocess.Popen(
+        [sys.executable, "-m", "fitting.cli", "--example", "--out", str(out), "--force"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        # a shell's background job ignores SIGINT: give the child Python's own handler
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    first = child.stderr.readline()  # "fitting ...": the fit has begun
+    assert first.startswith("fitting "), first
+    child.send_signal(signal.SIGINT)
+    rest = child.communicate(timeout=300)[1]
+    assert child.returncode == 130, first + rest
+    assert "Traceback" not in rest and ".py:" not in rest, rest
+    assert rest.strip().splitlines()[-1] == f"fit-modulus: interrupted; {out} left as it was"
+    assert sorted(p.name for p in out.iterdir()) == ["report.md"]
+    assert (out / "report.md").read_text() == "old"
+    assert not any(p.name.startswith(f".{out.name}.partial-") for p in tmp_path.iterdir())
+
+
 def test_not_converged_is_exit_1_and_says_so_first(example, tmp_path):
     _, cache, _, _ = example
     run = _command("--example", "--out", tmp_path / "o", "--quiet", "--no-plots",
