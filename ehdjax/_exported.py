@@ -32,11 +32,11 @@ from typing import Callable, Sequence
 _FORMAT = "ehdjax-exported-1"
 
 
-def exported_jit(make_fn: Callable[[], Callable], example_args: Sequence, key: Sequence,
-                 cache, sources: Sequence[Path] = ()):
-    """``jax.jit(make_fn())`` compiled for ``example_args``, read from ``cache`` when this
-    program was exported before. Returns a ``jax.stages.Compiled``: call it with
-    arguments of the example's shapes and dtypes.
+def exported_lower(make_fn: Callable[[], Callable], example_args: Sequence, key: Sequence,
+                   cache, sources: Sequence[Path] = ()):
+    """``jax.jit(make_fn()).lower(*example_args)``, the traced program read from ``cache``
+    when it was exported before: a ``jax.stages.Lowered``, for ``compile_lowered``.
+    Tracing and lowering run Python and hold the GIL; compiling runs in XLA without it.
 
     Args:
         make_fn: builds the function (of arrays, or tuples of arrays, returning arrays);
@@ -47,14 +47,6 @@ def exported_jit(make_fn: Callable[[], Callable], example_args: Sequence, key: S
         cache: the folder (``ehdjax._config.cache_dir()``), or None for plain jit.
         sources: source folders besides ehdjax's whose code the program runs.
     """
-    return compile_lowered(exported_lower(make_fn, example_args, key, cache, sources))
-
-
-def exported_lower(make_fn: Callable[[], Callable], example_args: Sequence, key: Sequence,
-                   cache, sources: Sequence[Path] = ()):
-    """The first half of ``exported_jit``: the program traced (or read from ``cache``)
-    and lowered, a ``jax.stages.Lowered``. Tracing and lowering run Python and hold the
-    GIL; ``compile_lowered``, the second half, runs in XLA without it."""
     import jax
 
     if cache is None:

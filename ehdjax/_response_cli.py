@@ -89,7 +89,7 @@ def _log(args, text: str) -> None:
 
 
 def run(args) -> int:
-    """Run the command; returns the exit code (0 written, 2 bad input)."""
+    """Run the command; returns the exit code (0 written, 2 bad input, 130 Ctrl-C)."""
     from ._config import configure_for_cli
 
     configure_for_cli("ehdjax")  # idempotent; ehdjax/cli.py has done it already
@@ -100,6 +100,9 @@ def run(args) -> int:
     except (_Usage, OutputExistsError) as err:
         print(f"ehdjax: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: the output folder is written whole or not at all
+        print(f"ehdjax: interrupted; {args.out} left as it was", file=sys.stderr)
+        return 130
 
 
 def _run(args) -> int:

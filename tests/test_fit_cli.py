@@ -139,11 +139,14 @@ def test_ctrl_c_says_so_in_one_line_and_leaves_the_old_result(example, tmp_path)
     out.mkdir()
     (out / "report.md").write_text("old")
     env = dict(os.environ, EHDJAX_CACHE_DIR=str(cache))
+    # A shell's background job ignores SIGINT, and a child inherits that: the child
+    # puts Python's own handler back first (no preexec_fn: a fork of a JAX process).
+    start = ("import runpy, signal, sys; signal.signal(signal.SIGINT, "
+             "signal.default_int_handler); sys.argv[0] = 'fit-modulus'; "
+             "runpy.run_module('fitting.cli', run_name='__main__')")
     child = subprocess.Popen(
-        [sys.executable, "-m", "fitting.cli", "--example", "--out", str(out), "--force"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-        # a shell's background job ignores SIGINT: give the child Python's own handler
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        [sys.executable, "-c", start, "--example", "--out", str(out), "--force"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     first = child.stderr.readline()  # "fitting ...": the fit has begun
     assert first.startswith("fitting "), first
     child.send_signal(signal.SIGINT)
