@@ -155,7 +155,7 @@ _QUEUE: list = []
 _ORDER = itertools.count()
 _TRACING = [False]  # whether the tracing thread runs (it ends when the queue is empty)
 _QUEUED_BY: dict = {}  # future -> the thread that queued it (``cancel_pending``)
-_COMPILERS: list = []  # the two compiling threads' executor, once started
+_COMPILERS: list = []  # the two compiling threads' executor, once started (``_compilers``)
 
 
 class _NotHere(Exception):
@@ -241,6 +241,7 @@ def _queue(priority: int, future, lower) -> None:
             _TRACING[0] = False
             while _QUEUE:
                 _, _, waiting, _ = heapq.heappop(_QUEUE)
+                _QUEUED_BY.pop(waiting, None)
                 _refuse(waiting)
 
 
@@ -285,15 +286,15 @@ def _trace_then_compile(future, lower) -> None:
             future.set_exception(err)
 
     try:
-        _pool(_COMPILERS, 2).submit(finish)
+        _compilers().submit(finish)
     except RuntimeError:  # "cannot schedule new futures after interpreter shutdown"
         finish()
 
 
-def _pool(holder: list, threads: int):
-    """The executor kept in ``holder``, started on first use."""
+def _compilers():
+    """The two compiling threads' executor, started on first use."""
     with _LOCK:
-        if not holder:
-            holder.append(concurrent.futures.ThreadPoolExecutor(
-                max_workers=threads, thread_name_prefix="ehdjax-build"))
-        return holder[0]
+        if not _COMPILERS:
+            _COMPILERS.append(concurrent.futures.ThreadPoolExecutor(
+                max_workers=2, thread_name_prefix="ehdjax-compile"))
+        return _COMPILERS[0]
