@@ -281,15 +281,25 @@ def _compiled_call(film, grid, options, args, cache, background=False, priority=
     (``_exported.exported_lower``). ``background=True`` queues the build, returns None."""
     from ._exported import exported_lower, program
 
-    key = (_FORMAT, repr(film), repr(grid), "default" if options is None else repr(options))
+    recipe = (_program_inputs, (film, grid, options, args, cache))
+    inputs = _program_inputs(*recipe[1])
     shapes = tuple((tuple(a.shape), str(a.dtype)) for a in args)
 
     def lower():
         with _callback_free():
-            return exported_lower(lambda: _program(film, grid, options), args, key, cache)
+            return exported_lower(**inputs)
 
-    return program(("runs",) + key + (shapes, None if cache is None else str(cache)),
-                   lower, background, priority)
+    return program(("runs",) + inputs["key"] + (shapes, None if cache is None else str(cache)),
+                   lower, background, priority, recipe=recipe,
+                   helper_rank=(2,))  # after a fit's own programs (fitting._model)
+
+
+def _program_inputs(film, grid, options, args, cache) -> dict:
+    """``exported_lower``'s arguments for these runs' program (module level, so that the
+    trace helper, ``_trace_helper``, can rebuild them from these values)."""
+    key = (_FORMAT, repr(film), repr(grid), "default" if options is None else repr(options))
+    return dict(make_fn=lambda: _program(film, grid, options), example_args=args, key=key,
+                cache=cache)
 
 
 def _callback_free():

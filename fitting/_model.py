@@ -405,24 +405,50 @@ def _compiled(kind: str, structure, layout, grid, options, spec, args, cache,
     fits, and a fit builds the programs it needs next in the background (``prepare``)."""
     from ehdjax._exported import exported_lower, program
 
-    shapes = tuple(jax.tree_util.tree_leaves(jax.tree_util.tree_map(
-        lambda a: (tuple(a.shape), str(a.dtype)), args)))
-    key = (kind, structure, layout, grid, options, spec, shapes, cache)
+    key = (kind, structure, layout, grid, options, spec, _shapes(args), cache)
+    recipe = (_program_inputs, (kind, structure, layout, grid, options, spec, args, cache))
 
     def lower():
-        def make():
-            if kind == "jacobian":
-                return _jacobian_program(structure, layout, grid, options, spec)
-            return _residual_program(structure, layout, grid, options, spec)[
-                kind == "losses"]
-
         # The whole program is traced without host callbacks, so that the persistent
         # cache can keep it.
         with _without_callbacks():
-            return exported_lower(make, args, key[:-1], cache,
-                                  sources=[Path(__file__).parent])
+            return exported_lower(**_program_inputs(*recipe[1]))
 
-    return program(("fitting",) + key, lower, background)
+    return program(("fitting",) + key, lower, background, **_for_the_helper(kind, layout,
+                                                                            grid, recipe))
+
+
+def _for_the_helper(kind: str, layout, grid, recipe) -> dict:
+    """What the trace helper may trace of a fit's programs, and in which order. This
+    process traces them in the order the fit needs them: the start scan, the elastic
+    Jacobian, the Kelvin-Voigt one, then the numerical check's. The helper takes the
+    Kelvin-Voigt Jacobian first, then the check's programs, finest grid first: so two
+    tracers work from the two ends of the list, and the start scan and the elastic
+    Jacobian, which everything waits for, are never shared out."""
+    if kind == "residuals":
+        return dict(recipe=recipe, helper_rank=(1, -grid.n))
+    if kind == "jacobian" and layout.viscoelastic:
+        return dict(recipe=recipe, helper_rank=(0,))
+    return {}
+
+
+def _shapes(args) -> tuple:
+    return tuple(jax.tree_util.tree_leaves(jax.tree_util.tree_map(
+        lambda a: (tuple(a.shape), str(a.dtype)), args)))
+
+
+def _program_inputs(kind: str, structure, layout, grid, options, spec, args, cache) -> dict:
+    """``exported_lower``'s arguments for the program of ``kind`` (module level, so that
+    the trace helper, ``ehdjax._trace_helper``, can rebuild them from these values)."""
+
+    def make():
+        if kind == "jacobian":
+            return _jacobian_program(structure, layout, grid, options, spec)
+        return _residual_program(structure, layout, grid, options, spec)[kind == "losses"]
+
+    return dict(make_fn=make, example_args=args,
+                key=(kind, structure, layout, grid, options, spec, _shapes(args)),
+                cache=cache, sources=[Path(__file__).parent])
 
 
 class Model:
