@@ -217,20 +217,6 @@ def simulate_runs(film: FilmSpec, rows: Sequence[Sequence[float]],
     return results
 
 
-def prepare_runs(film: FilmSpec, rows, times, grid, options=None, cache=None,
-                 priority: int = 0) -> None:
-    """Start building the program that ``simulate_runs`` of these arguments will run, in
-    the background where that is safe (``_exported.can_build_in_background``; else
-    nothing): its first call then waits for it instead of building its own. Builds of
-    a higher ``priority`` number wait for the others queued (``_exported.program``)."""
-    from ._exported import can_build_in_background
-
-    if can_build_in_background():
-        args, _ = _arguments(rows, times, grid, cache)
-        _compiled_call(film, grid, options, args, cache, background=True,
-                       priority=priority)
-
-
 def _arguments(rows, times, grid, cache):
     """The program's arguments (params, schedules, padded save times, influence matrix)
     and each run's (padded times, index of its own times in them)."""
@@ -274,32 +260,20 @@ def _matrix(grid, cache) -> np.ndarray:
     return matrix
 
 
-def _compiled_call(film, grid, options, args, cache, background=False, priority=0):
+def _compiled_call(film, grid, options, args, cache):
     """``fn(params, schedules, ts, matrix)``, kept for the process
-    (``_exported.program``: a fit solves the same runs again for its force cuts and its
-    plots) and read from the exported program on disk when there is one
-    (``_exported.exported_lower``). ``background=True`` queues the build, returns None."""
+    (``_exported.program``: a fit solves the same runs again for each force cut) and read
+    from the exported program on disk when there is one (``_exported.exported_lower``)."""
     from ._exported import exported_lower, program
 
-    recipe = (_program_inputs, (film, grid, options, args, cache))
-    inputs = _program_inputs(*recipe[1])
+    key = (_FORMAT, repr(film), repr(grid), "default" if options is None else repr(options))
     shapes = tuple((tuple(a.shape), str(a.dtype)) for a in args)
 
     def lower():
         with _callback_free():
-            return exported_lower(**inputs)
+            return exported_lower(lambda: _program(film, grid, options), args, key, cache)
 
-    return program(("runs",) + inputs["key"] + (shapes, None if cache is None else str(cache)),
-                   lower, background, priority, recipe=recipe,
-                   helper_rank=(2,))  # after a fit's own programs (fitting._model)
-
-
-def _program_inputs(film, grid, options, args, cache) -> dict:
-    """``exported_lower``'s arguments for these runs' program (module level, so that the
-    trace helper, ``_trace_helper``, can rebuild them from these values)."""
-    key = (_FORMAT, repr(film), repr(grid), "default" if options is None else repr(options))
-    return dict(make_fn=lambda: _program(film, grid, options), example_args=args, key=key,
-                cache=cache)
+    return program(("runs",) + key + (shapes, None if cache is None else str(cache)), lower)
 
 
 def _callback_free():

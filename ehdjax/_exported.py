@@ -232,7 +232,7 @@ def write_atomically(path: Path, data: bytes) -> None:
 # Compiled programs of this process: key -> Future of a ``jax.stages.Compiled``.
 _PROGRAMS: dict = {}
 _LOCK = threading.Lock()
-# Builds queued for the tracing thread: a heap of (priority, order, future, lower, path),
+# Builds queued for the tracing thread, in order: a heap of (order, future, lower, path),
 # ``path`` the artifact a recipe's build will trace (None: none, or nothing to trace).
 _QUEUE: list = []
 _ORDER = itertools.count()
@@ -248,13 +248,13 @@ class _NotHere(Exception):
     it itself."""
 
 
-def program(key, lower: Callable, background: bool = False, priority: int = 0,
+def program(key, lower: Callable, background: bool = False,
             recipe: tuple | None = None, helper_rank: tuple = ()):
     """The compiled program kept under ``key`` (hashable): built here by
     ``compile_lowered(lower())`` the first time, or taken from (or waited for from) the
     background. ``background=True`` only queues the build there and returns None; use
-    it only where ``can_build_in_background()``. Queued builds are traced lowest
-    ``priority`` first, in order within one. A failed build is not kept: the next call
+    it only where ``can_build_in_background()``. Queued builds are traced in the order
+    they were queued (the order a fit needs them). A failed build is not kept: the next call
     tries again (and raises what the build raised).
 
     ``recipe``: ``(fn, args)``, picklable, with ``fn(*args)`` the keyword arguments of
@@ -272,7 +272,7 @@ def program(key, lower: Callable, background: bool = False, priority: int = 0,
                 _QUEUED_BY[future] = threading.get_ident()
     if new:
         if background:
-            _queue(priority, future, lower, recipe, helper_rank)
+            _queue(future, lower, recipe, helper_rank)
         else:
             _build_here(future, lower)
     if background:
@@ -325,7 +325,7 @@ def _build_here(future, lower) -> None:
             future.set_exception(err)
 
 
-def _queue(priority: int, future, lower, recipe=None, helper_rank=()) -> None:
+def _queue(future, lower, recipe=None, helper_rank=()) -> None:
     path = None
     if recipe is not None:
         try:
@@ -336,7 +336,7 @@ def _queue(priority: int, future, lower, recipe=None, helper_rank=()) -> None:
         if path is not None and path.is_file():
             path = None
     with _LOCK:
-        heapq.heappush(_QUEUE, (priority, next(_ORDER), future, lower, path))
+        heapq.heappush(_QUEUE, (next(_ORDER), future, lower, path))
         if path is not None:
             _OFFERED[future] = path
         start = not _TRACING[0]
@@ -351,7 +351,7 @@ def _queue(priority: int, future, lower, recipe=None, helper_rank=()) -> None:
         with _LOCK:
             _TRACING[0] = False
             while _QUEUE:
-                waiting = heapq.heappop(_QUEUE)[2]
+                waiting = heapq.heappop(_QUEUE)[1]
                 _QUEUED_BY.pop(waiting, None)
                 _OFFERED.pop(waiting, None)
                 _refuse(waiting)
@@ -363,7 +363,7 @@ def _trace_queued() -> None:
     to trace; once its artifact is written it is lowered from it, before the next trace."""
     deferred: list = []
     while True:
-        ready = [item for item in deferred if not _being_traced(item[4])]
+        ready = [item for item in deferred if not _being_traced(item[3])]
         if ready:
             item = min(ready)
             deferred.remove(item)
@@ -375,15 +375,15 @@ def _trace_queued() -> None:
                 item = heapq.heappop(_QUEUE) if _QUEUE else None
             if item is None:  # only builds the helper is tracing are left: wait for one
                 time.sleep(0.02)
-                deferred = [i for i in deferred if not i[2].cancelled()]
+                deferred = [i for i in deferred if not i[1].cancelled()]
                 continue
-            if _being_traced(item[4]):
+            if _being_traced(item[3]):
                 deferred.append(item)
                 continue
         with _LOCK:
-            _QUEUED_BY.pop(item[2], None)
-            _OFFERED.pop(item[2], None)
-        _trace_then_compile(item[2], item[3])
+            _QUEUED_BY.pop(item[1], None)
+            _OFFERED.pop(item[1], None)
+        _trace_then_compile(item[1], item[2])
 
 
 def _refuse(future) -> None:

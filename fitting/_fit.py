@@ -26,7 +26,7 @@ import dataclasses
 import math
 import time
 from collections import Counter
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -202,6 +202,20 @@ class FitResult:
     # the samples fitted of those given, the last one's time and force, where the fitted
     # model reaches the gap, and how many cuts and fits it took (``_ForceCuts.report``).
     force_cuts: dict = dataclasses.field(default_factory=dict)
+    # With ``fit(..., keep_prediction=True)``: {run name: ``RunPrediction``}, the model at
+    # the headline optimum, for plots (not part of fit.json).
+    prediction: dict | None = dataclasses.field(default=None, repr=False, compare=False)
+
+
+class RunPrediction(NamedTuple):
+    """One run's model (for plots), at its sampling's save times (T,) and profile points
+    (P,) (``ehdjax._layout.run_sampling``), SI units."""
+
+    sampling: object
+    central_gap: np.ndarray  # (T,) m
+    force: np.ndarray  # (T,) N
+    valid: np.ndarray  # (T,) whether the solve reached that time
+    gaps: np.ndarray  # (P,) m, the model gap at each measured profile point
 
 
 class _Context:
@@ -281,15 +295,15 @@ class _Context:
 
 def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
         progress: Callable[[str], None] | None = None, cache=None,
-        prepare_prediction: bool = False) -> FitResult:
+        keep_prediction: bool = False) -> FitResult:
     """Fit the film of ``experiment`` to its measured profiles and force curves (all runs
     jointly, each data type weighed by its own noise: ``fitting._data``).
 
     ``progress`` receives one line per iteration; ``cache`` is a folder that keeps the
     compiled programs between processes (``ehdjax._config.cache_dir()``; None: none).
-    ``prepare_prediction``: the caller will call ``predict`` with the result (to plot
-    it), so its program is built in the background while the fit runs, where programs
-    are built there (``ehdjax._exported.can_build_in_background``).
+    ``keep_prediction``: keep the headline model at its optimum in ``result.prediction``
+    (to plot it), taken from the fit's own last evaluation there: what ``predict`` gives,
+    on the fit's grid and at its tolerance, with no program of its own to build.
 
     Raises ``ExperimentError`` when a run has no data to fit (profiles or force),
     ``RuntimeError`` when the model cannot simulate the runs at any start value.
@@ -304,7 +318,7 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     unchecked = cuts.active and settings.numerical_check
     try:
         result, timing, experiment = _passes(experiment, settings, say, cache, cuts,
-                                             unchecked, prepare_prediction)
+                                             unchecked, keep_prediction)
     finally:
         cancel_pending()
     if cuts.active:
@@ -341,7 +355,7 @@ def _passes(experiment, settings, say, cache, cuts, unchecked, prediction):
 def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache,
               prediction: bool = False):
     """One fit of the experiment's data as they are cut: (result, [timing dict,
-    evaluation times]). ``prediction``: build ``predict``'s program ahead too."""
+    evaluation times]). ``prediction``: keep the headline model (``RunPrediction``)."""
     for run in experiment.runs:
         if not (run.has_data or run.has_response):
             raise ExperimentError(
@@ -362,7 +376,7 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache,
     kv_mode = "fixed_eta" if settings.solid_viscosity_fixed is not None else "free"
     kv_layout = Layout(settings.fit_young_modulus, True, kv_mode, free_runs, len(runs))
     _prepare(ctx, elastic_layout if settings.solid_viscosity_fixed is None else None,
-             kv_layout if viscous else None, prediction)
+             kv_layout if viscous else None)
     with ctx.timed("start_scan"):
         e_start = settings.young_modulus_start or _scan_young_modulus(ctx)
     fits = {}
@@ -401,25 +415,23 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache,
         headline = "elastic" if settings.model == "elastic" else "kelvin-voigt"
     if headline not in fits:  # a held eta_s skips the elastic fit
         headline = "kelvin-voigt"
-    if prediction:  # the film or the grid may differ from the guess at the start
-        _prepare_prediction(ctx, headline == "kelvin-voigt", fits[headline].grid_n)
     say(f"model: {headline}" + (f" (likelihood-ratio p = {lr['p_value']:.3g})"
                                  if "p_value" in lr else ""))
     with ctx.timed("bounds"):
         result = _summarise(ctx, fits, headline, lr)
+    if prediction:
+        result.prediction = _prediction(ctx, fits[headline])
     return result, [Counter(ctx.timing), [t for m in ctx.models for t in m.evaluation_times]]
 
 
-def _prepare(ctx: _Context, elastic: Layout | None, viscous: Layout | None,
-             prediction: bool) -> None:
+def _prepare(ctx: _Context, elastic: Layout | None, viscous: Layout | None) -> None:
     """Queue the programs this pass will certainly need, in the order it needs them, to
     be built in the background (``Model.prepare``) while the first ones solve: the
     start scan's, the elastic and Kelvin-Voigt Jacobians on the fit's grid and, with the
-    numerical check, the headline (Kelvin-Voigt, else elastic) fit's refined residuals;
-    last, with ``prediction``, the program ``predict`` runs for that film on the fit's
-    grid. A cold fit builds about seven programs of 2-5 s each; most of that now overlaps
-    with the solves and with itself. The values are placeholders: programs depend on
-    shapes."""
+    numerical check, the headline (Kelvin-Voigt, else elastic) fit's refined residuals.
+    A cold fit builds six programs of 2-5 s each; most of that overlaps with the solves
+    and with itself (and a second process traces some: ``ehdjax._trace_helper``). The
+    values are placeholders: programs depend on shapes."""
     n = ctx.settings.grid_n
     if ctx.settings.young_modulus_start is None:
         _scan_model(ctx).prepare("losses", count=_SCAN_LOG_E.size)
@@ -430,8 +442,6 @@ def _prepare(ctx: _Context, elastic: Layout | None, viscous: Layout | None,
     if headline is not None and ctx.settings.numerical_check:
         for model in _check_models(ctx, headline, (0.0, 0.0), n):
             model.prepare("residuals")
-    if prediction:
-        _prepare_prediction(ctx, viscous is not None, n)
 
 
 # The fit moves a force curve's cut to its model's gap at most this often.
@@ -1054,19 +1064,27 @@ def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float
             for run, s, sol in zip(runs, samplings, sols)}
 
 
-def _prepare_prediction(ctx: _Context, kelvin_voigt: bool, grid_n: int) -> None:
-    """Queue the program ``predict`` will run for this pass's experiment and film on
-    ``grid_n`` nodes, after every build of the fit's own (``priority=1``). Only shapes
-    matter: placeholder values."""
-    from ehdjax._batch import prepare_runs
+def _prediction(ctx: _Context, mf: ModelFit) -> dict:
+    """{run name: ``RunPrediction``} of a fit at its optimum, from its model's Jacobian
+    program (``Model.fields``: kept from the optimiser's last evaluation there)."""
+    from ehdjax._batch import pad_times
 
-    if not ctx.runs:
-        return
-    runs, samplings, film, rows, grid = _prediction_inputs(
-        ctx.experiment, 1e6, 1.0 if kelvin_voigt else None, None, grid_n)
-    if runs:
-        prepare_runs(film, rows, [s.times for s in samplings], grid, cache=ctx.cache,
-                     priority=1)
+    fields = mf.model.fields(mf.minimum.theta)
+    n_t = ctx.batch.times.shape[1] if ctx.batch is not None else 0
+    out = {}
+    for run, f in zip(ctx.runs, fields):
+        s = sampling_for(run, 1.0)
+        _, keep = pad_times(s.times, n_t)  # as make_batch padded them
+        out[run.name] = RunPrediction(s, f.central_gap[keep], f.force[keep], f.valid[keep],
+                                      f.gaps[:s.r_m.size])
+    return out
+
+
+def run_predictions(predictions: dict) -> dict:
+    """``predict``'s answer as {run name: ``RunPrediction``}, what the plots take."""
+    return {name: RunPrediction(s, np.asarray(sol.h[:, 0]), np.asarray(sol.force),
+                                np.asarray(sol.valid), np.asarray(gaps))
+            for name, (s, sol, gaps) in predictions.items()}
 
 
 def _prediction_inputs(experiment, young_modulus, solid_viscosity, initial_gaps_nm, grid_n):

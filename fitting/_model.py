@@ -261,8 +261,10 @@ class Tolerance(NamedTuple):
 
 
 def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: Tolerance):
-    """``f(apparatus, log_e, tau, offset_nm, run, weights) -> (res (P + Q,), ok)`` for one
-    run: the profile residuals, then the force residuals, each in residual units."""
+    """``f(apparatus, log_e, tau, offset_nm, run, weights) -> (res (P + Q,), ok, fields)``
+    for one run: the profile residuals, then the force residuals, each in residual units;
+    ``fields`` the model itself, ``Fields`` (for plots; a program that does not return
+    them never computes them)."""
     options = tolerance.options()
 
     def f(app, log_e, tau, offset, run, weights):
@@ -279,9 +281,18 @@ def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: To
         res = jnp.concatenate([(gaps - h) * weights[0] * mask,
                                (sol.force[f_idx] - force) * weights[1] * f_mask])
         ok = sol.status == 0
-        return jnp.where(ok, res, jnp.nan), ok
+        return jnp.where(ok, res, jnp.nan), ok, Fields(gaps, sol.h[:, 0], sol.force, sol.valid)
 
     return f
+
+
+class Fields(NamedTuple):
+    """The model of one run at its padded save times (T,) and points (P,), SI units."""
+
+    gaps: jax.Array  # (P,) m, the model gap at each measured profile point
+    central_gap: jax.Array  # (T,) m
+    force: jax.Array  # (T,) N
+    valid: jax.Array  # (T,) whether the solve reached that time
 
 
 def _per_run(batch: Batch):
@@ -314,7 +325,7 @@ def _residual_program(structure: Structure, layout: Layout, grid, options, spec)
         if batch:
             batch = Batch(*batch)
             res, run_ok = jax.lax.map(
-                lambda a: f(app, log_e, tau, a[-1], a[:-1], batch.weights),
+                lambda a: f(app, log_e, tau, a[-1], a[:-1], batch.weights)[:2],
                 _per_run(batch) + (offsets,))
             parts.append(res.reshape(-1))
             ok = ok & jnp.all(run_ok)
@@ -333,7 +344,9 @@ def _residual_program(structure: Structure, layout: Layout, grid, options, spec)
 
 
 def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec):
-    """``evaluate(theta, batch, apparatus, fixed, resp) -> (loss, r, J)``."""
+    """``evaluate(theta, batch, apparatus, fixed, resp) -> (loss, r, J, fields)``, the
+    ``fields`` those of ``Fields``, each with a leading run axis (an empty tuple without
+    time-domain runs): a plain tuple, as ``jax.export`` serialises it."""
     f = _run_residuals(structure, layout.viscoelastic, grid, options)
     g = None if spec is None else _response_residuals(structure, layout.viscoelastic, spec)
     n_material = layout.n_material
@@ -351,7 +364,7 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec)
             log_e, tau, _ = layout.unpack(full, fixed, n_runs)
             return log_e, tau
 
-        res_parts, jac_parts, ok = [], [], jnp.asarray(True)
+        res_parts, jac_parts, ok, fields = [], [], jnp.asarray(True), ()
         if batch:
             batch = Batch(*batch)
 
@@ -360,14 +373,14 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec)
 
                 def h(free, off):
                     log_e, tau = material(free)
-                    res, run_ok = f(app, log_e, tau, off, run, batch.weights)
-                    return res, (res, run_ok)
+                    res, run_ok, fields = f(app, log_e, tau, off, run, batch.weights)
+                    return res, (res, run_ok, fields)
 
-                (j_mat, j_off), (res, run_ok) = jax.jacfwd(h, argnums=(0, 1), has_aux=True)(
-                    theta[:n_material], offset)
-                return res, run_ok, j_mat, j_off
+                (j_mat, j_off), (res, run_ok, fields) = jax.jacfwd(
+                    h, argnums=(0, 1), has_aux=True)(theta[:n_material], offset)
+                return res, run_ok, j_mat, j_off, fields
 
-            res, run_ok, j_mat, j_off = jax.lax.map(one, _per_run(batch) + (offsets,))
+            res, run_ok, j_mat, j_off, fields = jax.lax.map(one, _per_run(batch) + (offsets,))
             # Material columns, then one h00 column per free run (zero for the others).
             j_gap = j_off[:, :, None] * jnp.asarray(onehot)[:, None, :]
             res_parts.append(res.reshape(-1))
@@ -382,7 +395,8 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec)
             res_parts.append(r)
             jac_parts.append(jnp.concatenate(
                 [j_mat, jnp.zeros((r.shape[0], theta.shape[0] - n_material))], axis=1))
-        return _finish(jnp.concatenate(res_parts), ok, jnp.concatenate(jac_parts))
+        return _finish(jnp.concatenate(res_parts), ok, jnp.concatenate(jac_parts)) + (
+            tuple(fields),)
 
     return evaluate
 
@@ -471,11 +485,30 @@ class Model:
         self.fixed = np.asarray(fixed, dtype=np.float64)
         self.cache = cache
         self.evaluation_times: list[float] = []
+        self._fields: dict = {}  # theta bytes -> the jacobian program's fields there
 
     def jacobian(self, theta):
         """(loss, residuals (R * (P + Q) + 2 K,), Jacobian (.., n_theta)), residual
-        units (nm for profiles)."""
-        return self._call("jacobian", np.asarray(theta, dtype=np.float64))
+        units (nm for profiles). The model's ``Fields`` at the last few theta evaluated
+        are kept (``fields``)."""
+        theta = np.asarray(theta, dtype=np.float64)
+        *out, fields = self._call("jacobian", theta)
+        self._fields[theta.tobytes()] = tuple(np.asarray(x) for x in fields)
+        while len(self._fields) > 4:
+            del self._fields[next(iter(self._fields))]
+        return tuple(out)
+
+    def fields(self, theta) -> list[Fields]:
+        """The model of each time-domain run at ``theta`` (``Fields`` of numpy arrays, at
+        the batch's padded times and points): kept from ``jacobian`` at that theta (a
+        fit's last evaluation is its optimum), else evaluated once more."""
+        theta = np.asarray(theta, dtype=np.float64)
+        if theta.tobytes() not in self._fields:
+            self.jacobian(theta)
+        stacked = self._fields[theta.tobytes()]
+        if not stacked:
+            return []
+        return [Fields(*(np.asarray(x[i]) for x in stacked)) for i in range(len(stacked[0]))]
 
     def residuals(self, theta):
         """(loss, residuals (R * (P + Q) + 2 K,)), residual units."""
@@ -509,4 +542,5 @@ class Model:
         out = jax.block_until_ready(program(*args))
         self.evaluation_times.append(time.perf_counter() - start)
         out = out if isinstance(out, tuple) else (out,)
-        return tuple(float(o) if o.ndim == 0 else np.asarray(o) for o in out)
+        return tuple(o if isinstance(o, tuple) else float(o) if o.ndim == 0 else np.asarray(o)
+                     for o in out)

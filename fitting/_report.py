@@ -50,7 +50,8 @@ def _figure(width: float, height: float, columns: int = 1):
 def write_plots(out: Path, experiment, result, predictions) -> None:
     """profiles.png and residuals.png (runs with profiles), force.png (runs with force:
     F(t), and F against the central gap, each beside Reynolds' rigid sphere),
-    central_gap.png (with rigid Reynolds), loss.png."""
+    central_gap.png (with rigid Reynolds), loss.png. ``predictions``: {run name:
+    ``fitting._fit.RunPrediction``} (``result.prediction``, or ``run_predictions``)."""
     runs = {run.name: run for run in experiment.runs}
     profiled = [name for name in predictions if runs[name].has_profiles]
     forced = [name for name in predictions if runs[name].has_force]
@@ -67,13 +68,14 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
 
     fig, (ax,) = _figure(6.5, 4.5)
     for k, name in enumerate(predictions):
-        s, sol, model = predictions[name]
+        s = predictions[name].sampling
         run = runs[name]
         if run.has_profiles:
             centre = s.r_m == np.min(s.r_m)
             ax.plot(s.times[s.time_index[centre]], s.h_m[centre] * 1e9, "o", ms=3,
                     color=f"C{k}", label=f"{name} measured (r = {np.min(s.r_m) * 1e6:.3g} um)")
-        ax.plot(s.times, np.asarray(sol.h[:, 0]) * 1e9, "-", color=f"C{k}", label=f"{name} fit")
+        ax.plot(s.times, predictions[name].central_gap * 1e9, "-", color=f"C{k}",
+                label=f"{name} fit")
         rigid = rigid_central_gap(experiment, run, result.initial_gap_nm[name] * 1e-9, s.times)
         ax.plot(s.times, rigid * 1e9, "--", color=f"C{k}", lw=1,
                 label=f"{name} rigid (Reynolds)")
@@ -138,7 +140,7 @@ def _plot_profiles(out: Path, predictions, names) -> None:
     n = len(names)
     fig, axes = _figure(4.5 * n, 4, n)
     for ax, name in zip(axes, names):
-        s, sol, model = predictions[name]
+        s, model = predictions[name].sampling, predictions[name].gaps
         picks = np.unique(np.linspace(0, s.times.size - 1, 6).astype(int))
         for k, i in enumerate(picks):
             sel = s.time_index == i
@@ -155,7 +157,7 @@ def _plot_profiles(out: Path, predictions, names) -> None:
 
     fig, axes = _figure(4.5 * n, 4, n)
     for ax, name in zip(axes, names):
-        s, sol, model = predictions[name]
+        s, model = predictions[name].sampling, predictions[name].gaps
         res = (model - s.h_m) * 1e9
         lim = max(1e-12, float(np.percentile(np.abs(res), 99)))
         # Edgeless squares: a residual map, drawn in 60 % of the time of outlined dots.
@@ -173,11 +175,11 @@ def _plot_force(out: Path, experiment, result, predictions, runs, names) -> None
     sphere on the same drive (its F against its own gap)."""
     fig, (ax_t, ax_h) = _figure(10, 4.2, 2)
     for k, name in enumerate(names):
-        s, sol, _ = predictions[name]
-        run, color = runs[name], f"C{k}"
+        pred = predictions[name]
+        s, run, color = pred.sampling, runs[name], f"C{k}"
         t = s.times[s.force_index]
-        model_f = np.asarray(sol.force)[s.force_index]
-        valid = np.asarray(sol.valid)[s.force_index]
+        model_f = pred.force[s.force_index]
+        valid = pred.valid[s.force_index]
         ax_t.plot(run.force_t_s, run.force_N * 1e9, ".", ms=2, color=color, alpha=0.5,
                   label=f"{name} measured")
         if run.force_all_t_s.size > run.force_t_s.size:  # past the model-gap cut
@@ -189,7 +191,7 @@ def _plot_force(out: Path, experiment, result, predictions, runs, names) -> None
         ax_t.plot(t[valid], model_f[valid] * 1e9, "-", color=color, label=f"{name} fit")
         gap, rigid = rigid_force(experiment, run, result.initial_gap_nm[name] * 1e-9, s.times)
         ax_t.plot(s.times, rigid * 1e9, "--", lw=1, color=color, label=f"{name} rigid")
-        centre = np.asarray(sol.h[:, 0])[s.force_index]
+        centre = pred.central_gap[s.force_index]
         ax_h.plot(centre[valid] * 1e9, run.force_N[valid] * 1e9, ".", ms=2, color=color,
                   alpha=0.5, label=f"{name} measured (at the fit's gap)")
         ax_h.plot(centre[valid] * 1e9, model_f[valid] * 1e9, "-", color=color,

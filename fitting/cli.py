@@ -144,7 +144,7 @@ def _run(args) -> int:
                              "to fit (give profiles = \"...csv\" or force = \"...csv\", "
                              "or remove the run)")
 
-    from ._fit import fit, fitted_experiment, predict
+    from ._fit import fit, fitted_experiment
 
     say = (lambda text: None) if args.quiet else (
         lambda text: print(text, file=sys.stderr, flush=True))
@@ -164,7 +164,7 @@ def _run(args) -> int:
         threading.Thread(target=preload_plotting, daemon=True).start()
     try:
         result = fit(experiment, settings, progress=say, cache=cache_dir(),
-                     prepare_prediction=not args.no_plots)
+                     keep_prediction=not args.no_plots)
     except ExperimentError as err:
         raise UsageError(str(err)) from None
     except RuntimeError as err:  # the model cannot simulate these runs: no result
@@ -178,11 +178,8 @@ def _run(args) -> int:
 
             (tmp / "report.md").write_text(write_report(result, payload, plots=not args.no_plots))
             if not args.no_plots:
-                eta = result.solid_viscosity_Pa_s if result.model == "kelvin-voigt" else None
-                fitted = fitted_experiment(experiment, result)
-                predictions = predict(fitted, result.young_modulus_Pa, eta,
-                                      result.initial_gap_nm, result.grid_n, cache=cache_dir())
-                write_plots(tmp, fitted, result, predictions)
+                write_plots(tmp, fitted_experiment(experiment, result), result,
+                            result.prediction)
     except OutputExistsError as err:  # the folder appeared while the fit ran
         raise UsageError(str(err)) from None
     from ._report import summary

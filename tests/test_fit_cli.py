@@ -58,11 +58,13 @@ def test_example_fit_is_a_result_with_its_numbers(example):
     assert run.stdout.startswith("model kelvin-voigt") and "eta_s" in run.stdout
     report = (tmp / "fit" / "report.md").read_text()
     assert "Numerical check" in report and "numerical shift" in report
-    # The fit's programs are kept as exported artifacts (scan, both models' Jacobian and
-    # three refined residual programs each: at least 7), and their compiled forms reach
+    # The fit's programs are kept as exported artifacts: the scan, both models'
+    # Jacobians and the headline's three refined residual programs (the elastic film's
+    # check is skipped here, the viscous term being decisive), and none for the plots,
+    # which take the headline Jacobian program's own model; their compiled forms reach
     # the persistent cache (none holds a host callback, which would keep it out).
     exported = list((cache / "programs").glob("*.jaxexport"))
-    assert len(exported) >= 7, exported
+    assert len(exported) == 6, exported
     assert any(p.name.startswith("jit_call") for p in cache.iterdir())
 
 

@@ -106,10 +106,10 @@ def test_prepared_program_is_used_and_a_cancelled_one_is_rebuilt(context, monkey
 
 
 def test_a_fit_and_its_prediction_use_only_programs_it_prepared(monkeypatch):
-    # Every program a fit calls, the numerical check's included, and the one predict
-    # runs for its plots, must be the one queued at the start: a prepared program that
-    # differed in any key (grid, tolerance, shapes, film) would be built a second time,
-    # here, in the foreground.
+    # Every program a fit calls, the numerical check's included, must be the one queued
+    # at the start: a prepared program that differed in any key (grid, tolerance,
+    # shapes, film) would be built a second time, here, in the foreground. The plots'
+    # prediction needs no program of its own: it comes from the fit's Jacobian program.
     monkeypatch.setattr(_exported, "can_build_in_background", lambda: True)
     built_here = []
     original = _exported._build_here
@@ -119,19 +119,36 @@ def test_a_fit_and_its_prediction_use_only_programs_it_prepared(monkeypatch):
     # 41 nodes pass the numerical check as they are (a finer grid's Jacobian would be
     # built when the check asks for it, in the foreground).
     result = fitting.fit(experiment, FitSettings(grid_n=41, model="elastic"),
-                         prepare_prediction=True)
+                         keep_prediction=True)
     assert result.grid_n == 41
     assert result.converged and result.numerical_check_passed is not None
-    predictions = fitting.predict(fitting.fitted_experiment(experiment, result),
-                                  result.young_modulus_Pa, None, result.initial_gap_nm,
-                                  result.grid_n)
-    assert set(predictions) == {run.name for run in experiment.runs}
     assert built_here == [], f"{len(built_here)} program(s) built outside the background"
+    assert set(result.prediction) == {run.name for run in experiment.runs}
+
+    # The same model by the independent route (``predict``: its own program, the same
+    # grid and tolerance): the two solve the same discretised equations, so they part
+    # only where roundoff moves an adaptive step, by at most the time integration's
+    # error at rtol 1e-6 (5e-4 nm measured on the paper scene, docs/numerics.md); 5e-3 nm
+    # is ten times that, and 1000 times below the 5 nm the model gap moves over a run.
+    from fitting._fit import run_predictions
+
+    fitted = fitting.fitted_experiment(experiment, result)
+    again = run_predictions(fitting.predict(fitted, result.young_modulus_Pa, None,
+                                            result.initial_gap_nm, result.grid_n))
+    for name, kept in result.prediction.items():
+        other = again[name]
+        np.testing.assert_array_equal(kept.sampling.times, other.sampling.times)
+        assert kept.valid.all() and other.valid.all()
+        assert np.ptp(kept.central_gap) > 5e-9  # the gap moves: a real comparison
+        np.testing.assert_allclose(kept.central_gap, other.central_gap, rtol=0, atol=5e-12)
+        np.testing.assert_allclose(kept.gaps, other.gaps, rtol=0, atol=5e-12)
+        if fitted.runs[0].has_force:
+            np.testing.assert_allclose(kept.force, other.force, rtol=1e-6)
 
 
-def test_queued_builds_trace_by_priority_then_in_order():
-    # The fit queues its own programs at priority 0 and the prediction's at 1, so the
-    # plots' program never delays a program the fit waits for.
+def test_queued_builds_trace_in_the_order_queued():
+    # The fit queues its programs in the order it needs them (the start scan's first),
+    # so the tracing thread must take them in that order, not, say, the latest first.
     import threading
 
     import jax
@@ -146,17 +163,17 @@ def test_queued_builds_trace_by_priority_then_in_order():
             return jax.jit(lambda x: x * 2.0).lower(np.ones(2))
         return lower
 
-    keys = [("test-priority", name) for name in ("block", "late", "first", "second")]
+    names = ("block", "first", "second", "third")
+    keys = [("test-order", name, time.monotonic()) for name in names]
     _exported.program(keys[0], lower_as("block", wait=True), background=True)
     deadline = time.monotonic() + 60
     while not _exported._PROGRAMS[keys[0]].running() and time.monotonic() < deadline:
         time.sleep(0.01)
-    _exported.program(keys[1], lower_as("late"), background=True, priority=1)
-    _exported.program(keys[2], lower_as("first"), background=True)
-    _exported.program(keys[3], lower_as("second"), background=True)
+    for key, name in zip(keys[1:], names[1:]):
+        _exported.program(key, lower_as(name), background=True)
     release.set()
-    compiled = [_exported.program(key, None) for key in keys]  # waits for each
-    assert order == ["block", "first", "second", "late"]
+    compiled = [_exported.program(key, None) for key in reversed(keys)]  # waits for each
+    assert order == list(names)
     assert all(np.allclose(c(np.ones(2)), 2.0) for c in compiled)
     for key in keys:
         _exported._PROGRAMS.pop(key)

@@ -122,7 +122,7 @@ def test_the_tracing_thread_goes_past_a_locked_program(tmp_path, monkeypatch):
     # and A is built (from the artifact the other tracer wrote) once the lock is free.
     monkeypatch.setattr(_exported, "can_build_in_background", lambda: True)
     monkeypatch.setenv("EHDJAX_TRACE_HELPER", "0")
-    a, b = inputs(11.0, tmp_path), inputs(13.0, tmp_path)
+    a = inputs(11.0, tmp_path)
     path_a = _exported.artifact_path(a["key"], a["example_args"], tmp_path)
     held, finish = threading.Event(), threading.Event()
 
