@@ -6,9 +6,9 @@ process when three or more queued programs have no artifact yet, and sends it th
 recipes (``program(..., recipe=(fn, args))``, pickled: ``fn(*args)`` gives the arguments
 of ``exported_lower``). It traces the recipe of lowest rank first (the latest sent among
 equals): the caller ranks first what the main process's tracing thread, which takes the
-queue from the front, would reach last. It writes each artifact to the cache (``export_artifact``) under the artifact's lock, and
-skips one that is on disk or locked (the main process is tracing it). It compiles
-nothing and writes nothing else.
+queue from the front, would reach last. It writes each artifact to the cache
+(``export_artifact``) under the artifact's lock, and skips one that is on disk or locked
+(the main process is tracing it). It compiles nothing and writes nothing else.
 
 It ignores Ctrl-C (the main process handles it and exits, which closes this process's
 input) and stops when its input closes. Its output goes nowhere: a recipe that fails
@@ -17,6 +17,7 @@ here is simply traced by the main process.
 
 from __future__ import annotations
 
+import itertools
 import pickle
 import signal
 import sys
@@ -26,7 +27,7 @@ import threading
 def main() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     pending: list = []  # (rank, -arrival, recipe, path): the smallest is traced next
-    arrivals = iter(range(1 << 62))
+    arrivals = itertools.count()
     cond = threading.Condition()
     closed = [False]
 
