@@ -103,7 +103,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--fit-repeats", type=int, default=None,
-                    help="repeats of the two fit-modulus commands (default: --repeats)")
+                    help="repeats of the two fit-modulus commands, at most --repeats "
+                         "(default: --repeats)")
     ap.add_argument("--only", default=None, help="comma-separated subset of the commands")
     ap.add_argument("--out", default=os.path.join(_HERE, "results"))
     args = ap.parse_args(argv)
@@ -165,7 +166,8 @@ def main(argv=None) -> int:
                for n, t in times.items() if n not in skipped}
     result = dict(
         machine=machine_info(), code=state, repeats=args.repeats,
-        fit_repeats=args.fit_repeats or args.repeats, experiment=os.path.relpath(
+        fit_repeats=min(args.fit_repeats or args.repeats, args.repeats),
+        experiment=os.path.relpath(
             EXPERIMENT, _ROOT), young_modulus_Pa=float(E_PA), times_s=times,
         median_s=medians, skipped=skipped, max_h_difference_ehdjax_scipy_nm=diff,
         commands={n: " ".join(os.path.basename(c) if i == 0 else c
