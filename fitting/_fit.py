@@ -1080,13 +1080,6 @@ def _prediction(ctx: _Context, mf: ModelFit) -> dict:
     return out
 
 
-def run_predictions(predictions: dict) -> dict:
-    """``predict``'s answer as {run name: ``RunPrediction``}, what the plots take."""
-    return {name: RunPrediction(s, np.asarray(sol.h[:, 0]), np.asarray(sol.force),
-                                np.asarray(sol.valid), np.asarray(gaps))
-            for name, (s, sol, gaps) in predictions.items()}
-
-
 def _prediction_inputs(experiment, young_modulus, solid_viscosity, initial_gaps_nm, grid_n):
     """``predict``'s runs, their samplings, the film, the parameter rows and the grid."""
     from ehdjax._batch import FilmSpec, run_parameters

@@ -130,20 +130,17 @@ def test_a_fit_and_its_prediction_use_only_programs_it_prepared(monkeypatch):
     # only where roundoff moves an adaptive step, by at most the time integration's
     # error at rtol 1e-6 (5e-4 nm measured on the paper scene, docs/numerics.md); 5e-3 nm
     # is ten times that, and 1000 times below the 5 nm the model gap moves over a run.
-    from fitting._fit import run_predictions
-
     fitted = fitting.fitted_experiment(experiment, result)
-    again = run_predictions(fitting.predict(fitted, result.young_modulus_Pa, None,
-                                            result.initial_gap_nm, result.grid_n))
+    again = fitting.predict(fitted, result.young_modulus_Pa, None, result.initial_gap_nm,
+                            result.grid_n)
     for name, kept in result.prediction.items():
-        other = again[name]
-        np.testing.assert_array_equal(kept.sampling.times, other.sampling.times)
-        assert kept.valid.all() and other.valid.all()
+        sampling, sol, gaps = again[name]
+        np.testing.assert_array_equal(kept.sampling.times, sampling.times)
+        assert kept.valid.all() and np.all(sol.valid)
         assert np.ptp(kept.central_gap) > 5e-9  # the gap moves: a real comparison
-        np.testing.assert_allclose(kept.central_gap, other.central_gap, rtol=0, atol=5e-12)
-        np.testing.assert_allclose(kept.gaps, other.gaps, rtol=0, atol=5e-12)
-        if fitted.runs[0].has_force:
-            np.testing.assert_allclose(kept.force, other.force, rtol=1e-6)
+        np.testing.assert_allclose(kept.central_gap, sol.h[:, 0], rtol=0, atol=5e-12)
+        np.testing.assert_allclose(kept.gaps, gaps, rtol=0, atol=5e-12)
+        np.testing.assert_allclose(kept.force, sol.force, rtol=1e-6, atol=1e-15)  # 1 fN
 
 
 def test_queued_builds_trace_in_the_order_queued():
