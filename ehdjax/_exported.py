@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import contextlib
+import functools
 import hashlib
 import heapq
 import itertools
@@ -186,8 +187,11 @@ def _digest(key, example_args, sources) -> str:
     return h.hexdigest()[:32]
 
 
+@functools.lru_cache(maxsize=None)
 def source_digest(*folders: Path) -> str:
-    """Digest of the Python source in ``folders``: edited code never loads an old program."""
+    """Digest of the Python source in ``folders``: edited code never loads an old program.
+    Read once per process (a process runs the code it imported, whatever the files hold
+    later), as ``versions`` is: a warm fit asks for about ten digests."""
     h = hashlib.sha256()
     for folder in folders:
         for path in sorted(Path(folder).glob("*.py")):
@@ -196,6 +200,7 @@ def source_digest(*folders: Path) -> str:
     return h.hexdigest()
 
 
+@functools.lru_cache(maxsize=None)
 def versions() -> str:
     """The versions of the packages a traced program's meaning depends on."""
     from importlib import metadata
@@ -254,8 +259,8 @@ def program(key, lower: Callable, background: bool = False,
     ``compile_lowered(lower())`` the first time, or taken from (or waited for from) the
     background. ``background=True`` only queues the build there and returns None; use
     it only where ``can_build_in_background()``. Queued builds are traced in the order
-    they were queued (the order a fit needs them). A failed build is not kept: the next call
-    tries again (and raises what the build raised).
+    they were queued (the order a fit needs them). A failed build is not kept: the next
+    call tries again (and raises what the build raised).
 
     ``recipe``: ``(fn, args)``, picklable, with ``fn(*args)`` the keyword arguments of
     ``exported_lower`` that ``lower`` traces with (``fn`` a module-level function): a
