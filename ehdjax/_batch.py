@@ -205,7 +205,15 @@ def simulate_runs(film: FilmSpec, rows: Sequence[Sequence[float]],
     from ._config import require_x64
 
     require_x64()
-    args, padded = _arguments(rows, times, grid, cache)
+    length = bucket_length(max(len(t) for t in times))
+    padded = [pad_times(t, length) for t in times]
+    n_seg = segment_length(max(seg[0].size for _, seg in rows))
+    # numpy arguments: the program takes them as they are (a jnp.asarray of each would
+    # compile a small program of its own, every process).
+    params = np.asarray([row for row, _ in rows], dtype=np.float64)
+    schedules = np.stack([pad_segments(seg, n_seg, t[-1]) for (_, seg), t in zip(rows, times)])
+    ts = np.stack([p for p, _ in padded])
+    args = (params, schedules, ts, _matrix(grid, cache))
     call = _compiled_call(film, grid, options, args, cache)
     out = [np.asarray(x) for x in call(*args)]
     results = []
@@ -215,20 +223,6 @@ def simulate_runs(film: FilmSpec, rows: Sequence[Sequence[float]],
             fields[name] = fields[name][keep]
         results.append(RunResult(ts=np.asarray(times[i], dtype=np.float64), **fields))
     return results
-
-
-def _arguments(rows, times, grid, cache):
-    """The program's arguments (params, schedules, padded save times, influence matrix)
-    and each run's (padded times, index of its own times in them)."""
-    length = bucket_length(max(len(t) for t in times))
-    padded = [pad_times(t, length) for t in times]
-    n_seg = segment_length(max(seg[0].size for _, seg in rows))
-    # numpy arguments: the program takes them as they are (a jnp.asarray of each would
-    # compile a small program of its own, every process).
-    params = np.asarray([row for row, _ in rows], dtype=np.float64)
-    schedules = np.stack([pad_segments(seg, n_seg, t[-1]) for (_, seg), t in zip(rows, times)])
-    ts = np.stack([p for p, _ in padded])
-    return (params, schedules, ts, _matrix(grid, cache)), padded
 
 
 def _matrix(grid, cache) -> np.ndarray:

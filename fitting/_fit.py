@@ -1053,12 +1053,22 @@ def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float
     folder, keeps it between processes) on the fit's grid of ``grid_n`` nodes. Returns
     ``{run name: (sampling, RunResult, model gaps (P,) in m)}``.
     """
-    from ehdjax._batch import simulate_runs
+    from ehdjax._batch import FilmSpec, run_parameters, simulate_runs
 
-    runs, samplings, film, rows, grid = _prediction_inputs(
-        experiment, young_modulus, solid_viscosity, initial_gaps_nm, grid_n)
+    runs = [run for run in experiment.runs if run.has_data]
     if not runs:
         return {}
+    grid = fit_grid(experiment, runs, grid_n)
+    film = FilmSpec(layer=experiment.thickness_m is not None,
+                    kelvin_voigt=solid_viscosity is not None)
+    samplings, rows = [], []
+    for run in runs:
+        gap = run.initial_gap_m if not initial_gaps_nm else initial_gaps_nm[run.name] * 1e-9
+        samplings.append(sampling_for(run, 1.0))
+        rows.append(run_parameters(
+            experiment.viscosity_Pa_s, experiment.radius_m, experiment.stiffness_N_per_m,
+            run.segments, gap, young_modulus, experiment.poisson_ratio,
+            experiment.thickness_m, solid_viscosity))
     sols = simulate_runs(film, rows, [s.times for s in samplings], grid, cache=cache)
     return {run.name: (s, sol, sol.gap_at(experiment.radius_m, s.time_index, s.r_m))
             for run, s, sol in zip(runs, samplings, sols)}
@@ -1078,24 +1088,3 @@ def _prediction(ctx: _Context, mf: ModelFit) -> dict:
         out[run.name] = RunPrediction(s, f.central_gap[keep], f.force[keep], f.valid[keep],
                                       f.gaps[:s.r_m.size])
     return out
-
-
-def _prediction_inputs(experiment, young_modulus, solid_viscosity, initial_gaps_nm, grid_n):
-    """``predict``'s runs, their samplings, the film, the parameter rows and the grid."""
-    from ehdjax._batch import FilmSpec, run_parameters
-
-    runs = [run for run in experiment.runs if run.has_data]
-    if not runs:
-        return [], [], None, [], None
-    grid = fit_grid(experiment, runs, grid_n)
-    film = FilmSpec(layer=experiment.thickness_m is not None,
-                    kelvin_voigt=solid_viscosity is not None)
-    samplings, rows = [], []
-    for run in runs:
-        gap = run.initial_gap_m if not initial_gaps_nm else initial_gaps_nm[run.name] * 1e-9
-        samplings.append(sampling_for(run, 1.0))
-        rows.append(run_parameters(
-            experiment.viscosity_Pa_s, experiment.radius_m, experiment.stiffness_N_per_m,
-            run.segments, gap, young_modulus, experiment.poisson_ratio,
-            experiment.thickness_m, solid_viscosity))
-    return runs, samplings, film, rows, grid
