@@ -242,6 +242,10 @@ _LOCK = threading.Lock()
 _QUEUE: list = []
 _ORDER = itertools.count()
 _TRACING = [False]  # whether the tracing thread runs (it ends when the queue is empty)
+# Set while no tracing thread runs; ``_TRACED_ONCE`` once one has started (``wait_for_tracing``).
+_IDLE = threading.Event()
+_IDLE.set()
+_TRACED_ONCE = threading.Event()
 _QUEUED_BY: dict = {}  # future -> the thread that queued it (``cancel_pending``)
 _COMPILERS: list = []  # the two compiling threads' executor, once started (``_compilers``)
 _OFFERED: dict = {}  # future -> artifact path, for the builds the trace helper was offered
@@ -304,6 +308,17 @@ def can_build_in_background() -> bool:
     return os.environ.get("EQX_ON_ERROR") == "nan"
 
 
+def wait_for_tracing(start_within: float = 2.0, timeout: float = 120.0) -> None:
+    """Return once the tracing thread has traced every queued build (its Python work,
+    which holds the GIL, is done; compiles may still run), or at once when none has
+    started within ``start_within`` s; at most ``timeout`` s. For work that needs the GIL
+    but not the programs (the fit command's matplotlib import): run after the tracing, it
+    takes the interpreter while the main thread waits on XLA, instead of slowing the
+    tracing that the main thread waits for."""
+    if _TRACED_ONCE.wait(start_within):
+        _IDLE.wait(timeout)
+
+
 def cancel_pending() -> None:
     """Drop every build this thread queued that has not started: a fit that ended early
     never needs them, and the process would otherwise wait for them at exit. (Builds
@@ -346,6 +361,8 @@ def _queue(future, lower, recipe=None, helper_rank=()) -> None:
             _OFFERED[future] = path
         start = not _TRACING[0]
         _TRACING[0] = True
+        _IDLE.clear()
+        _TRACED_ONCE.set()
     if path is not None:
         _HELPER.offer(recipe, path, helper_rank)
     if not start:
@@ -355,6 +372,7 @@ def _queue(future, lower, recipe=None, helper_rank=()) -> None:
     except RuntimeError:  # no thread now (at interpreter exit): the callers build them
         with _LOCK:
             _TRACING[0] = False
+            _IDLE.set()
             while _QUEUE:
                 waiting = heapq.heappop(_QUEUE)[1]
                 _QUEUED_BY.pop(waiting, None)
@@ -376,6 +394,7 @@ def _trace_queued() -> None:
             with _LOCK:
                 if not _QUEUE and not deferred:
                     _TRACING[0] = False
+                    _IDLE.set()
                     return
                 item = heapq.heappop(_QUEUE) if _QUEUE else None
             if item is None:  # only builds the helper is tracing are left: wait for one

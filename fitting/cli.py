@@ -159,9 +159,7 @@ def _run(args) -> int:
     if not args.no_plots:
         import threading
 
-        from ._report import preload_plotting
-
-        threading.Thread(target=preload_plotting, daemon=True).start()
+        threading.Thread(target=_preload_plotting, daemon=True).start()
     try:
         result = fit(experiment, settings, progress=say, cache=cache_dir(),
                      keep_prediction=not args.no_plots)
@@ -190,6 +188,18 @@ def _run(args) -> int:
     if not result.converged:
         print(f"fit-modulus: did not converge: {result.reason}", file=sys.stderr)
     return 0 if result.valid else 1
+
+
+def _preload_plotting() -> None:
+    """matplotlib's import (0.5 s, holding the GIL), once the fit's programs are traced:
+    imported at the start, it competed for the interpreter with the tracing the fit waits
+    for; after it, it runs while the main thread waits on XLA (``docs/numerics.md``)."""
+    from ehdjax._exported import wait_for_tracing
+
+    from ._report import preload_plotting
+
+    wait_for_tracing()
+    preload_plotting()
 
 
 def _payload(result, path) -> dict:
