@@ -241,8 +241,8 @@ _LOCK = threading.Lock()
 # ``path`` the artifact a recipe's build will trace (None: none, or nothing to trace).
 _QUEUE: list = []
 _ORDER = itertools.count()
-_TRACING = [False]  # whether the tracing thread runs (it ends when the queue is empty)
-# Set while no tracing thread runs; ``_TRACED_ONCE`` once one has started (``wait_for_tracing``).
+# Set while no tracing thread runs (it ends when the queue is empty; changed under
+# ``_LOCK``); ``_TRACED_ONCE`` once one has started (``wait_for_tracing``).
 _IDLE = threading.Event()
 _IDLE.set()
 _TRACED_ONCE = threading.Event()
@@ -359,8 +359,7 @@ def _queue(future, lower, recipe=None, helper_rank=()) -> None:
         heapq.heappush(_QUEUE, (next(_ORDER), future, lower, path))
         if path is not None:
             _OFFERED[future] = path
-        start = not _TRACING[0]
-        _TRACING[0] = True
+        start = _IDLE.is_set()
         _IDLE.clear()
         _TRACED_ONCE.set()
     if path is not None:
@@ -371,7 +370,6 @@ def _queue(future, lower, recipe=None, helper_rank=()) -> None:
         threading.Thread(target=_trace_queued, name="ehdjax-trace").start()
     except RuntimeError:  # no thread now (at interpreter exit): the callers build them
         with _LOCK:
-            _TRACING[0] = False
             _IDLE.set()
             while _QUEUE:
                 waiting = heapq.heappop(_QUEUE)[1]
@@ -393,7 +391,6 @@ def _trace_queued() -> None:
         else:
             with _LOCK:
                 if not _QUEUE and not deferred:
-                    _TRACING[0] = False
                     _IDLE.set()
                     return
                 item = heapq.heappop(_QUEUE) if _QUEUE else None
