@@ -419,17 +419,17 @@ def _compiled(kind: str, structure, layout, grid, options, spec, args, cache,
     fits, and a fit builds the programs it needs next in the background (``prepare``)."""
     from ehdjax._exported import exported_lower, program
 
-    key = (kind, structure, layout, grid, options, spec, _shapes(args), cache)
     recipe = (_program_inputs, (kind, structure, layout, grid, options, spec, args, cache))
+    inputs = _program_inputs(*recipe[1])
 
     def lower():
         # The whole program is traced without host callbacks, so that the persistent
         # cache can keep it.
         with _without_callbacks():
-            return exported_lower(**_program_inputs(*recipe[1]))
+            return exported_lower(**inputs)
 
-    return program(("fitting",) + key, lower, background, **_for_the_helper(kind, layout,
-                                                                            grid, recipe))
+    return program(("fitting",) + inputs["key"] + (cache,), lower, background,
+                   **_for_the_helper(kind, layout, grid, recipe))
 
 
 def _for_the_helper(kind: str, layout, grid, recipe) -> dict:
@@ -508,7 +508,7 @@ class Model:
         stacked = self._fields[theta.tobytes()]
         if not stacked:
             return []
-        return [Fields(*(np.asarray(x[i]) for x in stacked)) for i in range(len(stacked[0]))]
+        return [Fields(*(x[i] for x in stacked)) for i in range(len(stacked[0]))]
 
     def residuals(self, theta):
         """(loss, residuals (R * (P + Q) + 2 K,)), residual units."""
