@@ -35,7 +35,7 @@ import dataclasses
 import os
 import sys
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: see ehdjax._config
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: see ehdjax._commands.environment
 
 import numpy as np
 from scipy import integrate, linalg
@@ -44,12 +44,12 @@ _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if _ROOT not in sys.path:
     sys.path.insert(0, _ROOT)
 
-from ehdjax._grid import RadialGrid, make_grid  # noqa: E402
-from ehdjax._kernel import influence_matrix  # noqa: E402
+from ehdjax._physics.grid import RadialGrid, make_grid  # noqa: E402
+from ehdjax._physics.kernel import influence_matrix  # noqa: E402
 
 
 def force_weights(grid: RadialGrid) -> np.ndarray:
-    """``F = a . p_free`` (as ``ehdjax._solids.force_weights``, without importing JAX):
+    """``F = a . p_free`` (as ``ehdjax._physics.dynamics.force_weights``, without importing JAX):
     with the matched far field the outer tail adds ``pi r_max^2 p_N``."""
     a = grid.force_weights.copy()
     if grid.far_field == "matched":
@@ -62,7 +62,7 @@ PAPER = dict(viscosity=0.2, radius=0.0175, stiffness=165.3, velocity=137e-9,
 
 
 def scales(viscosity, radius, velocity, initial_gap):
-    """Scales of ``ehdjax._scales.Scales.of``: (H m, L m, T s, P Pa)."""
+    """Scales of ``ehdjax._physics.scales.Scales.of``: (H m, L m, T s, P Pa)."""
     h00 = initial_gap
     big_l = np.sqrt(2.0 * radius * h00)
     return h00, big_l, h00 / velocity, 12.0 * viscosity * big_l**2 * velocity / h00**3

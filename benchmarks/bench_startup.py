@@ -3,7 +3,7 @@
     python benchmarks/bench_startup.py
 
 Each measurement is a fresh Python process (``subprocess``) that imports ehdjax, turns on
-the settings of the command-line programs (``ehdjax._config.configure_for_cli``: float64,
+the settings of the command-line programs (``ehdjax._commands.environment.configure_for_cli``: float64,
 one BLAS thread, the persistent compilation cache in ``EHDJAX_CACHE_DIR``) and solves the
 paper scene (default grid and options, 0-60 s every 0.5 s) twice:
 
@@ -37,7 +37,7 @@ _CHILD = r"""
 import json, sys, time, warnings
 t0 = time.perf_counter()
 sys.path.insert(0, {root!r})
-from ehdjax._config import configure_for_cli
+from ehdjax._commands.environment import configure_for_cli
 configure_for_cli()
 import numpy as np
 import jax

@@ -15,7 +15,7 @@ r_core = 2.0) and n = 81 (smaller). Compared, each in the same process:
   (``XLA_FLAGS=--xla_force_host_platform_device_count=2``, one per core, as
   ``ehdjax sweep`` does), measured in a subprocess because the flag must be set before
   JAX starts; its ratio is to the subprocess's own one solve. ``map`` programs run on
-  both devices at once (vmapped ones one after another, see ``ehdjax._sweep``). These
+  both devices at once (vmapped ones one after another, see ``ehdjax._numerics.sweep``). These
   rows also record each device's total step count with the lanes dealt as the sweep
   deals them (``deal_lanes``) and as contiguous blocks would have split them.
 
@@ -46,7 +46,7 @@ import warnings
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._config
+os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._commands.environment
 
 
 def _early_devices(argv) -> None:
@@ -69,8 +69,8 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 import ehdjax  # noqa: E402
-from ehdjax._integrate import ValidityWarning  # noqa: E402
-from ehdjax._sweep import deal_lanes, sweep, sweep_grid  # noqa: E402
+from ehdjax._numerics.integrate import ValidityWarning  # noqa: E402
+from ehdjax._numerics.sweep import deal_lanes, sweep, sweep_grid  # noqa: E402
 
 # The fast lanes exceed the small-strain bound (that is physics, not the benchmark's
 # business): keep the timing table readable.

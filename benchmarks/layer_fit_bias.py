@@ -19,7 +19,7 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._config
+os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._commands.environment
 
 import jax  # noqa: E402
 
@@ -29,9 +29,9 @@ import numpy as np  # noqa: E402
 
 import ehdjax as ej  # noqa: E402
 import fitting  # noqa: E402
-from ehdjax._experiment import write_profiles_csv  # noqa: E402
-from ehdjax._runs import grid_for, sampling_for, scene_for, solid_for  # noqa: E402
-from ehdjax._sampling import gap_at_points  # noqa: E402
+from ehdjax._experiment.load import write_profiles_csv  # noqa: E402
+from ehdjax._commands.scenes import grid_for, sampling_for, scene_for, solid_for  # noqa: E402
+from ehdjax._physics.sampling import gap_at_points  # noqa: E402
 
 TRUE_E, THICKNESS_UM, GRID_N = 1.08e6, 330.0, 121
 RUNS = [(137.0, 2500.0), (355.0, 2550.0)]

@@ -25,7 +25,7 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._config
+os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._commands.environment
 
 import jax  # noqa: E402
 
@@ -40,8 +40,8 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import ehdjax  # noqa: E402
-from ehdjax import _observables as ob  # noqa: E402
-from ehdjax._solids import force_weights  # noqa: E402
+from ehdjax._physics import observables as ob  # noqa: E402
+from ehdjax._physics.films import force_weights  # noqa: E402
 
 # Table S1 (thick film).
 ETA = 0.2

@@ -33,10 +33,10 @@ EXPERIMENT = os.path.join(os.path.dirname(_HERE), "fitting", "example", "experim
 
 def child(route: str, payload: str) -> None:
     """One simulate in this process, by ``route`` ("lower", "save" or "load")."""
-    from ehdjax._config import configure_for_cli
+    from ehdjax._commands.environment import configure_for_cli
 
     configure_for_cli("ehdjax")
-    import ehdjax._batch as batch
+    import ehdjax._numerics.batch as batch
     from ehdjax import cli
 
     stamps = {}

@@ -3,8 +3,8 @@
     python benchmarks/simulate_scipy.py EXPERIMENT.toml --young-modulus-Pa 1.08e6 --out DIR
 
 The comparison ``benchmarks/bench_commands.py`` times against the command. It does the
-same solves as the command: the same experiment reader and grid (``ehdjax._experiment``,
-``ehdjax._layout``: numpy only), the same discretisation (``baseline_scipy``: ehdjax's
+same solves as the command: the same experiment reader and grid (``ehdjax._experiment.load``,
+``ehdjax._experiment.layout``: numpy only), the same discretisation (``baseline_scipy``: ehdjax's
 influence matrix and finite volumes, re-implemented dynamics and analytic Jacobian),
 integrated by scipy's BDF with the motor stop as a restart, and writes the same files:
 ``DIR/<stem>.csv`` (t_s, r_um, h_nm at every measured point) and ``DIR/<stem>.force.csv``
@@ -23,7 +23,7 @@ import os
 import sys
 import time
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: see ehdjax._config
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: see ehdjax._commands.environment
 
 import numpy as np  # noqa: E402
 
@@ -32,8 +32,8 @@ sys.path.insert(0, _HERE)
 sys.path.insert(0, os.path.dirname(_HERE))
 
 from baseline_scipy import HalfSpaceProblem, solve_segments  # noqa: E402
-from ehdjax._experiment import load_experiment  # noqa: E402
-from ehdjax._layout import experiment_grid, run_sampling  # noqa: E402
+from ehdjax._experiment.load import load_experiment  # noqa: E402
+from ehdjax._experiment.layout import experiment_grid, run_sampling  # noqa: E402
 
 
 def main(argv=None) -> int:

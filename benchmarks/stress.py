@@ -15,7 +15,7 @@ default ``SolverOptions()``:
 - AFM: colloidal-probe scale around R 10 um, k 0.5 N/m, eta 0.1 Pa s, E 200 kPa,
   V 20 um/s, h00 2 um, an approach-hold-retract schedule, saved every 1 ms (the kHz
   sampling of a force curve), on the grid an experiment file would get
-  (``ehdjax._layout.experiment_grid``, 241 nodes). Besides the SFA columns: the peak
+  (``ehdjax._experiment.layout.experiment_grid``, 241 nodes). Besides the SFA columns: the peak
   strain ``ej.peak_strain``, the most negative pressure, and the error of h(0, t)
   against a converged reference (the same scene on 4x the nodes at rtol = atol = 1e-9),
   split into its time-stepping part (the same grid at rtol 1e-9) and the rest (grid).
@@ -35,7 +35,7 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._config
+os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._commands.environment
 
 import jax  # noqa: E402
 
@@ -45,9 +45,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ehdjax as ej  # noqa: E402
-from ehdjax import _lubrication as lub  # noqa: E402
-from ehdjax._integrate import build_dynamics  # noqa: E402
-from ehdjax._layout import experiment_grid  # noqa: E402
+from ehdjax._physics import lubrication as lub  # noqa: E402
+from ehdjax._numerics.integrate import build_dynamics  # noqa: E402
+from ehdjax._experiment.layout import experiment_grid  # noqa: E402
 
 E0, NU0, V0, H0, K0 = 1.08e6, 0.5, 137e-9, 2.5e-6, 165.3
 
@@ -394,7 +394,7 @@ AFM_INTRO = (
     "0.02 s, retract 0.05 s (1 um); a case at another V keeps the travels (durations "
     "x 20 um/s / V). One parameter at a time over the AFM ranges (R 5-50 um, k "
     "0.01-10 N/m, V 0.1-100 um/s, eta 1 mPa s - 1 Pa s, E 1 kPa - 10 MPa), then corners. "
-    "Default `SolverOptions()`, the grid `ehdjax._layout.experiment_grid` gives the "
+    "Default `SolverOptions()`, the grid `ehdjax._experiment.layout.experiment_grid` gives the "
     "scene (241 nodes, core and r_max in units of sqrt(2 R h00)), saves every 1 ms.")
 
 AFM_COLUMNS = (

@@ -17,25 +17,28 @@ from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
-# public name -> the submodule that defines it
+# public name -> the submodule that defines it (layers: docs/architecture.md)
 _EXPORTS = {
-    "Float32Error": "_config", "configure_for_cli": "_config", "require_x64": "_config",
-    "RadialGrid": "_grid", "make_grid": "_grid",
-    "Solution": "_integrate", "SolverOptions": "_integrate", "default_grid": "_integrate",
-    "simulate": "_integrate",
-    "MAX_STRAIN": "_validity", "ValidityWarning": "_validity",
-    "peak_strain": "_observables",
-    "influence_matrix": "_kernel",
-    "BondedLayer": "_layer", "layer_correction_matrix": "_layer", "layer_grid": "_layer",
-    "layer_transfer": "_layer",
-    "ResponseModel": "_response", "ResponseResult": "_response", "response": "_response",
-    "response_model": "_response",
-    "Scales": "_scales",
-    "Drive": "_scene", "Fluid": "_scene", "Schedule": "_scene", "Scene": "_scene",
-    "SceneError": "_scene", "Sphere": "_scene", "paper_scene": "_scene",
-    "SweepResult": "_sweep", "sweep": "_sweep", "sweep_grid": "_sweep",
-    "AbstractElastic": "_solids", "AbstractSolid": "_solids", "HalfSpace": "_solids",
-    "KelvinVoigt": "_solids", "Rigid": "_solids",
+    "Float32Error": "_physics.precision", "require_x64": "_physics.precision",
+    "configure_for_cli": "_commands.environment",
+    "RadialGrid": "_physics.grid", "make_grid": "_physics.grid",
+    "Solution": "_numerics.integrate", "SolverOptions": "_numerics.integrate",
+    "default_grid": "_numerics.integrate", "simulate": "_numerics.integrate",
+    "MAX_STRAIN": "_physics.validity", "ValidityWarning": "_physics.validity",
+    "peak_strain": "_physics.observables",
+    "influence_matrix": "_physics.kernel",
+    "BondedLayer": "_physics.layer", "layer_correction_matrix": "_physics.layer",
+    "layer_grid": "_physics.grid", "layer_transfer": "_physics.layer",
+    "ResponseModel": "_numerics.response", "ResponseResult": "_numerics.response",
+    "response": "_numerics.response", "response_model": "_numerics.response",
+    "Scales": "_physics.scales",
+    "Drive": "_physics.scene", "Fluid": "_physics.scene", "Schedule": "_physics.scene",
+    "Scene": "_physics.scene", "Contact": "_physics.scene", "Sphere": "_physics.scene", "paper_scene": "_physics.scene",
+    "SceneError": "_physics.checks",
+    "SweepResult": "_numerics.sweep", "sweep": "_numerics.sweep",
+    "sweep_grid": "_numerics.sweep",
+    "AbstractElastic": "_physics.films", "AbstractSolid": "_physics.films",
+    "HalfSpace": "_physics.films", "KelvinVoigt": "_physics.films", "Rigid": "_physics.films",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -55,19 +58,20 @@ def __dir__():
 
 
 if TYPE_CHECKING:  # static analysers see the names as plain imports
-    from ._config import Float32Error, configure_for_cli, require_x64  # noqa: F401
-    from ._grid import RadialGrid, make_grid  # noqa: F401
-    from ._integrate import Solution, SolverOptions, default_grid, simulate  # noqa: F401
-    from ._kernel import influence_matrix  # noqa: F401
-    from ._layer import (BondedLayer, layer_correction_matrix, layer_grid,  # noqa: F401
-                         layer_transfer)
-    from ._observables import peak_strain  # noqa: F401
-    from ._response import (ResponseModel, ResponseResult, response,  # noqa: F401
-                            response_model)
-    from ._scales import Scales  # noqa: F401
-    from ._scene import (Drive, Fluid, Schedule, Scene, SceneError,  # noqa: F401
-                         Sphere, paper_scene)
-    from ._solids import (AbstractElastic, AbstractSolid, HalfSpace,  # noqa: F401
-                          KelvinVoigt, Rigid)
-    from ._sweep import SweepResult, sweep, sweep_grid  # noqa: F401
-    from ._validity import MAX_STRAIN, ValidityWarning  # noqa: F401
+    from ._commands.environment import configure_for_cli  # noqa: F401
+    from ._numerics.integrate import Solution, SolverOptions, default_grid, simulate  # noqa: F401
+    from ._numerics.response import (ResponseModel, ResponseResult, response,  # noqa: F401
+                                     response_model)
+    from ._numerics.sweep import SweepResult, sweep, sweep_grid  # noqa: F401
+    from ._physics.checks import SceneError  # noqa: F401
+    from ._physics.films import (AbstractElastic, AbstractSolid, HalfSpace,  # noqa: F401
+                                 KelvinVoigt, Rigid)
+    from ._physics.grid import RadialGrid, layer_grid, make_grid  # noqa: F401
+    from ._physics.kernel import influence_matrix  # noqa: F401
+    from ._physics.layer import BondedLayer, layer_correction_matrix, layer_transfer  # noqa: F401
+    from ._physics.observables import peak_strain  # noqa: F401
+    from ._physics.precision import Float32Error, require_x64  # noqa: F401
+    from ._physics.scales import Scales  # noqa: F401
+    from ._physics.scene import (Contact, Drive, Fluid, Schedule, Scene, Sphere,  # noqa: F401
+                                 paper_scene)
+    from ._physics.validity import MAX_STRAIN, ValidityWarning  # noqa: F401

@@ -18,9 +18,9 @@ EXAMPLE = _Path(__file__).parent / "example" / "experiment.toml"
 
 # Public name -> the module that defines it.
 _EXPORTS = {
-    "Experiment": "ehdjax._experiment",
-    "ExperimentError": "ehdjax._experiment",
-    "load_experiment": "ehdjax._experiment",
+    "Experiment": "ehdjax.internal",
+    "ExperimentError": "ehdjax.internal",
+    "load_experiment": "ehdjax.internal",
     "FitResult": "fitting._fit",
     "FitSettings": "fitting._fit",
     "fit": "fitting._fit",

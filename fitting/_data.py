@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ehdjax._experiment import ExperimentError
+from ehdjax.internal import ExperimentError
 
 from . import _uncertainty as unc
 

@@ -30,11 +30,11 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from ehdjax._config import require_x64
-from ehdjax._experiment import MODEL_GAP_FLOOR_M, Experiment, ExperimentError
-from ehdjax._exported import cancel_pending
-from ehdjax._grid import make_grid
-from ehdjax._layout import run_sampling as sampling_for
+from ehdjax import require_x64
+from ehdjax.internal import MODEL_GAP_FLOOR_M, Experiment, ExperimentError, cut_force
+from ehdjax.internal import cancel_pending
+from ehdjax import make_grid
+from ehdjax.internal import run_sampling as sampling_for
 
 from . import _data
 from . import _uncertainty as unc
@@ -209,7 +209,7 @@ class FitResult:
 
 class RunPrediction(NamedTuple):
     """One run's model (for plots), at its sampling's save times (T,) and profile points
-    (P,) (``ehdjax._layout.run_sampling``), SI units."""
+    (P,) (``ehdjax.internal.run_sampling``), SI units."""
 
     sampling: object
     central_gap: np.ndarray  # (T,) m
@@ -300,7 +300,7 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     jointly, each data type weighed by its own noise: ``fitting._data``).
 
     ``progress`` receives one line per iteration; ``cache`` is a folder that keeps the
-    compiled programs between processes (``ehdjax._config.cache_dir()``; None: none).
+    compiled programs between processes (``ehdjax.internal.cache_dir()``; None: none).
     ``keep_prediction``: keep the headline model at its optimum in ``result.prediction``
     (to plot it), taken from the fit's own last evaluation there: what ``predict`` gives,
     on the fit's grid and at its tolerance, with no program of its own to build.
@@ -430,7 +430,7 @@ def _prepare(ctx: _Context, elastic: Layout | None, viscous: Layout | None) -> N
     start scan's, the elastic and Kelvin-Voigt Jacobians on the fit's grid and, with the
     numerical check, the headline (Kelvin-Voigt, else elastic) fit's refined residuals.
     A cold fit builds six programs of 2-5 s each; most of that overlaps with the solves
-    and with itself (and a second process traces some: ``ehdjax._trace_helper``). The
+    and with itself. The
     values are placeholders: programs depend on shapes."""
     n = ctx.settings.grid_n
     if ctx.settings.young_modulus_start is None:
@@ -504,7 +504,7 @@ class _ForceCuts:
         runs = []
         for run in experiment.runs:
             if run.name in moves:
-                run = run.cut_force(moves[run.name])
+                run = cut_force(run, moves[run.name])
             if not run.initial_gap_given and run.name in result.initial_gap_nm:
                 run = dataclasses.replace(run,
                                           initial_gap_m=result.initial_gap_nm[run.name] * 1e-9)
@@ -541,21 +541,19 @@ def _model_cuts(experiment: Experiment, result, cache) -> dict:
     model's minimum gap falls to that gap, the time it does (s) or None, the solver's
     status), solved on the fit's final grid over all of the run's candidate samples."""
     from ehdjax import SolverOptions
-    from ehdjax._batch import FilmSpec, run_parameters, simulate_runs
+    from ehdjax.internal import film_spec, run_row, simulate_runs
 
     timed = [run for run in experiment.runs if not run.has_response]
     eta = result.solid_viscosity_Pa_s if result.model == "kelvin-voigt" else None
-    film = FilmSpec(layer=experiment.thickness_m is not None, kelvin_voigt=eta is not None)
+    film = film_spec(experiment, eta)
     grid = fit_grid(experiment, timed, result.grid_n)
     out = {}
     for gap in sorted({run.force_until_gap_m for run in timed
                        if run.force_until_gap_m is not None}):
         runs = [run for run in timed if run.force_until_gap_m == gap]
-        rows = [run_parameters(experiment.viscosity_Pa_s, experiment.radius_m,
-                               experiment.stiffness_N_per_m, run.segments,
-                               result.initial_gap_nm.get(run.name, run.initial_gap_m * 1e9)
-                               * 1e-9, result.young_modulus_Pa, experiment.poisson_ratio,
-                               experiment.thickness_m, eta) for run in runs]
+        rows = [run_row(experiment, run, result.young_modulus_Pa, eta,
+                        result.initial_gap_nm.get(run.name, run.initial_gap_m * 1e9) * 1e-9)
+                for run in runs]
         times = [np.maximum(run.force_all_t_s, 0.0) for run in runs]
         sols = simulate_runs(film, rows, times, grid, options=SolverOptions(min_gap_m=gap),
                              cache=cache)
@@ -574,7 +572,7 @@ def fitted_experiment(experiment: Experiment, result) -> Experiment:
     (``FitResult.force_cuts``): what the fitted model is to be compared with."""
     cuts = result.force_cuts
     return dataclasses.replace(experiment, runs=tuple(
-        run.cut_force(cuts[run.name]["samples"]) if run.name in cuts else run
+        cut_force(run, cuts[run.name]["samples"]) if run.name in cuts else run
         for run in experiment.runs))
 
 
@@ -1049,26 +1047,22 @@ def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float
             initial_gaps_nm: dict | None = None, grid_n: int = 81, cache=None):
     """Model solutions of every measured run at the given parameters (for plots).
 
-    All runs in one compiled program (``ehdjax._batch.simulate_runs``; ``cache``, a
+    All runs in one compiled program (``ehdjax.internal.simulate_runs``; ``cache``, a
     folder, keeps it between processes) on the fit's grid of ``grid_n`` nodes. Returns
-    ``{run name: (sampling, RunResult, model gaps (P,) in m)}``.
+    ``{run name: (sampling, Solution (numpy), model gaps (P,) in m)}``.
     """
-    from ehdjax._batch import FilmSpec, run_parameters, simulate_runs
+    from ehdjax.internal import film_spec, run_row, simulate_runs
 
     runs = [run for run in experiment.runs if run.has_data]
     if not runs:
         return {}
     grid = fit_grid(experiment, runs, grid_n)
-    film = FilmSpec(layer=experiment.thickness_m is not None,
-                    kelvin_voigt=solid_viscosity is not None)
+    film = film_spec(experiment, solid_viscosity)
     samplings, rows = [], []
     for run in runs:
         gap = run.initial_gap_m if not initial_gaps_nm else initial_gaps_nm[run.name] * 1e-9
         samplings.append(sampling_for(run, 1.0))
-        rows.append(run_parameters(
-            experiment.viscosity_Pa_s, experiment.radius_m, experiment.stiffness_N_per_m,
-            run.segments, gap, young_modulus, experiment.poisson_ratio,
-            experiment.thickness_m, solid_viscosity))
+        rows.append(run_row(experiment, run, young_modulus, solid_viscosity, gap))
     sols = simulate_runs(film, rows, [s.times for s in samplings], grid, cache=cache)
     return {run.name: (s, sol, sol.gap_at(experiment.radius_m, s.time_index, s.r_m))
             for run, s, sol in zip(runs, samplings, sols)}
@@ -1077,7 +1071,7 @@ def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float
 def _prediction(ctx: _Context, mf: ModelFit) -> dict:
     """{run name: ``RunPrediction``} of a fit at its optimum, from its model's Jacobian
     program (``Model.fields``: kept from the optimiser's last evaluation there)."""
-    from ehdjax._batch import pad_times
+    from ehdjax.internal import pad_times
 
     fields = mf.model.fields(mf.minimum.theta)
     n_t = ctx.batch.times.shape[1] if ctx.batch is not None else 0

@@ -14,16 +14,14 @@ Three programs share one per-run residual function (``Model.jacobian``, ``.resid
   so R runs cost 3 tangents each, not 2 + R;
 - theta -> (loss, r), no derivatives (the numerical check's refined grids);
 - (K, n_theta) thetas -> (K,) losses in one call (the start scans).
-Each is kept on disk as a ``jax.export`` artifact (``ehdjax._exported``) when a cache
+Each is kept on disk as a ``jax.export`` artifact (``ehdjax.internal.program``) when a cache
 folder is given, and ``Model.prepare`` builds one in the background ahead of its use. A
 failed solve anywhere makes the loss +inf (and zeroes r and J), never NaN.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import os
 import time
 from pathlib import Path
 from typing import NamedTuple
@@ -33,10 +31,10 @@ import jax.numpy as jnp
 import numpy as np
 
 import ehdjax as ej
-from ehdjax._experiment import MODEL_GAP_FLOOR_M, ExperimentError
-from ehdjax._layout import experiment_grid as grid_for
-from ehdjax._layout import run_sampling as sampling_for
-from ehdjax._sampling import gap_at_points
+from ehdjax.internal import (MODEL_GAP_FLOOR_M, ExperimentError, FilmSpec,
+                             checks_without_callbacks, film, gap_at_points, scene_of)
+from ehdjax.internal import experiment_grid as grid_for
+from ehdjax.internal import run_sampling as sampling_for
 
 from ._parameters import Layout
 
@@ -67,12 +65,11 @@ class Structure(NamedTuple):
     layered: bool
 
     def solid(self, apparatus: "Apparatus", young_modulus, tau, viscoelastic: bool):
-        """The film: elastic, or Kelvin-Voigt with retardation time ``tau`` (s)."""
-        if self.layered:
-            elastic = ej.BondedLayer(young_modulus, apparatus.poisson, apparatus.thickness)
-        else:
-            elastic = ej.HalfSpace(young_modulus, apparatus.poisson)
-        return ej.KelvinVoigt(elastic, tau * young_modulus) if viscoelastic else elastic
+        """The film (``ehdjax.internal.film``, the one builder): elastic, or Kelvin-Voigt
+        with retardation time ``tau`` (s)."""
+        spec = FilmSpec(layer=self.layered, kelvin_voigt=viscoelastic)
+        return film(spec, young_modulus, apparatus.poisson, apparatus.thickness,
+                    tau * young_modulus if viscoelastic else None)
 
 
 class Apparatus(NamedTuple):
@@ -125,11 +122,11 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
     """Pad the runs' save times, motor programs and points to common lengths (padding is
     masked). ``weights``: the residual units per metre of gap and per newton of force.
 
-    Save times are padded as the commands pad theirs (``ehdjax._batch``: bucketed to a
+    Save times are padded as the commands pad theirs (``ehdjax.internal.simulate_runs``: bucketed to a
     power of two, extra times inside the run's span), so that shapes, and with them the
     compiled programs, repeat across data sets.
     """
-    from ehdjax._batch import bucket_length, pad_segments, pad_times, segment_length
+    from ehdjax.internal import bucket_length, pad_segments, pad_times, segment_length
 
     samplings = [sampling_for(run, 1.0) for run in runs]
     n_t = bucket_length(max(s.times.size for s in samplings))
@@ -187,7 +184,7 @@ class ResponseSpec:
     """What a response term's program is built for (static): the K mean gaps (m), the
     apparatus values the film's matrices depend on, and the response grid's nodes.
 
-    The response has its own grid (``ehdjax._response.default_response_grid``), refined
+    The response has its own grid (``ehdjax.internal.default_response_grid``), refined
     with the time-domain one (``for_grid``: 401 nodes beside 81), so that the numerical
     check's refinements cover it too."""
 
@@ -212,14 +209,11 @@ class ResponseSpec:
 
     def model(self):
         """The factored ``ehdjax.ResponseModel`` (numpy work at build time)."""
-        from ehdjax._response import default_response_grid
+        from ehdjax.internal import default_response_grid
 
-        elastic = (ej.BondedLayer(1e6, self.poisson, self.thickness_m) if self.thickness_m
-                   else ej.HalfSpace(1e6, self.poisson))
-        template = ej.Scene(ej.Fluid(1.0), ej.Sphere(self.radius_m), ej.Drive(1.0, 1e-9, 1e-6),
-                            elastic)
-        return ej.response_model(template, np.asarray(self.gaps_m),
-                                 default_response_grid(self.grid_n))
+        elastic = film(FilmSpec.of(self.thickness_m, None), 1e6, self.poisson, self.thickness_m)
+        return ej.response_model(ej.Contact(ej.Fluid(1.0), ej.Sphere(self.radius_m), elastic),
+                                 np.asarray(self.gaps_m), default_response_grid(self.grid_n))
 
 
 def response_data(runs, weight: float) -> ResponseData:
@@ -237,10 +231,9 @@ def _response_residuals(structure: "Structure", viscoelastic: bool, spec: Respon
 
     def g(app, log_e, tau, resp):
         resp = ResponseData(*resp)
-        scene = ej.Scene(ej.Fluid(app.viscosity), ej.Sphere(app.radius),
-                         ej.Drive(1.0, 1e-9, 1e-6),
-                         structure.solid(app, jnp.exp(log_e), tau, viscoelastic))
-        big_g = model(scene, resp.frequencies)
+        contact = ej.Contact(ej.Fluid(app.viscosity), ej.Sphere(app.radius),
+                             structure.solid(app, jnp.exp(log_e), tau, viscoelastic))
+        big_g = model(contact, resp.frequencies)
         return jnp.concatenate([jnp.real(big_g) - resp.g_real,
                                 jnp.imag(big_g) - resp.g_imag]) * resp.weight
 
@@ -269,14 +262,14 @@ def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: To
 
     def f(app, log_e, tau, offset, run, weights):
         h00, schedule, times, idx, r, h, mask, f_idx, force, f_mask = run
-        scene = ej.Scene(
-            fluid=ej.Fluid(app.viscosity),
-            sphere=ej.Sphere(app.radius),
-            drive=ej.Drive(app.stiffness, initial_gap=h00 + 1e-9 * offset,
-                           schedule=ej.Schedule(schedule[0], schedule[1])),
-            solid=structure.solid(app, jnp.exp(log_e), tau, viscoelastic),
-        )
-        sol = ej.simulate(scene, times, grid, options)
+        e = jnp.exp(log_e)
+        row = [app.viscosity, app.radius, app.stiffness, h00 + 1e-9 * offset, e, app.poisson]
+        if structure.layered:
+            row.append(app.thickness)
+        if viscoelastic:
+            row.append(tau * e)
+        spec = FilmSpec(layer=structure.layered, kelvin_voigt=viscoelastic)
+        sol = ej.simulate(scene_of(spec, row, schedule), times, grid, options)
         gaps = gap_at_points(sol, app.radius, idx, r)
         res = jnp.concatenate([(gaps - h) * weights[0] * mask,
                                (sol.force[f_idx] - force) * weights[1] * f_mask])
@@ -401,49 +394,22 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec)
     return evaluate
 
 
-def _without_callbacks():
-    """equinox's checks in their callback-free form while a program is traced. The
-    commands set ``EQX_ON_ERROR=nan`` before equinox loads, which already is that form:
-    then nothing (not even the solver) needs importing here."""
-    if os.environ.get("EQX_ON_ERROR") == "nan":
-        return contextlib.nullcontext()
-    from ehdjax._integrate import _checks_without_callbacks
-
-    return _checks_without_callbacks()
-
-
 def _compiled(kind: str, structure, layout, grid, options, spec, args, cache,
               background: bool = False):
     """The compiled program of ``kind`` for ``args``, kept for the process
-    (``ehdjax._exported.program``): a fit calls each many times, the tests run many
+    (``ehdjax.internal.program``): a fit calls each many times, the tests run many
     fits, and a fit builds the programs it needs next in the background (``prepare``)."""
-    from ehdjax._exported import exported_lower, program
+    from ehdjax.internal import exported_lower, program
 
-    recipe = (_program_inputs, (kind, structure, layout, grid, options, spec, args, cache))
-    inputs = _program_inputs(*recipe[1])
+    inputs = _program_inputs(kind, structure, layout, grid, options, spec, args, cache)
 
     def lower():
         # The whole program is traced without host callbacks, so that the persistent
         # cache can keep it.
-        with _without_callbacks():
+        with checks_without_callbacks():
             return exported_lower(**inputs)
 
-    return program(("fitting",) + inputs["key"] + (cache,), lower, background,
-                   **_for_the_helper(kind, layout, grid, recipe))
-
-
-def _for_the_helper(kind: str, layout, grid, recipe) -> dict:
-    """What the trace helper may trace of a fit's programs, and in which order. This
-    process traces them in the order the fit needs them: the start scan, the elastic
-    Jacobian, the Kelvin-Voigt one, then the numerical check's. The helper takes the
-    Kelvin-Voigt Jacobian first, then the check's programs, finest grid first: so two
-    tracers work from the two ends of the list, and the start scan and the elastic
-    Jacobian, which everything waits for, are never shared out."""
-    if kind == "residuals":
-        return dict(recipe=recipe, helper_rank=(1, -grid.n))
-    if kind == "jacobian" and layout.viscoelastic:
-        return dict(recipe=recipe, helper_rank=(0,))
-    return {}
+    return program(("fitting",) + inputs["key"] + (cache,), lower, background)
 
 
 def _shapes(args) -> tuple:
@@ -452,8 +418,7 @@ def _shapes(args) -> tuple:
 
 
 def _program_inputs(kind: str, structure, layout, grid, options, spec, args, cache) -> dict:
-    """``exported_lower``'s arguments for the program of ``kind`` (module level, so that
-    the trace helper, ``ehdjax._trace_helper``, can rebuild them from these values)."""
+    """``exported_lower``'s arguments for the program of ``kind``."""
 
     def make():
         if kind == "jacobian":
@@ -521,9 +486,9 @@ class Model:
     def prepare(self, kind: str, count: int | None = None) -> None:
         """Start building the program of ``kind`` ("jacobian", "residuals", or "losses"
         of ``count`` parameter vectors) in the background, where programs may be
-        traced there (``ehdjax._exported.can_build_in_background``); the first call of
+        traced there (``ehdjax.internal.can_build_in_background``); the first call of
         that kind then waits for it instead of building its own."""
-        from ehdjax._exported import can_build_in_background
+        from ehdjax.internal import can_build_in_background
 
         if can_build_in_background():
             shape = (self.layout.size,) if count is None else (count, self.layout.size)

@@ -10,8 +10,8 @@ import numpy as np
 
 def rigid_central_gap(experiment, run, initial_gap_m: float, times) -> np.ndarray:
     """Reynolds' rigid-sphere central gap (m) at ``times`` (s): the paper's dashed line
-    (``ehdjax._reynolds.rigid_gap``, in numpy: no solver program, no scipy import)."""
-    from ehdjax._reynolds import rigid_gap
+    (``ehdjax.internal.rigid_gap``, in numpy: no solver program, no scipy import)."""
+    from ehdjax.internal import rigid_gap
 
     return rigid_gap(experiment.viscosity_Pa_s, experiment.radius_m,
                      experiment.stiffness_N_per_m, run.segments, initial_gap_m, times)
@@ -20,7 +20,7 @@ def rigid_central_gap(experiment, run, initial_gap_m: float, times) -> np.ndarra
 def rigid_force(experiment, run, initial_gap_m: float, times) -> tuple:
     """Reynolds' rigid-sphere (central gap m, force N) at ``times``: the spring law
     ``F = k (x0 - h00 + d(t))`` on ``rigid_central_gap``."""
-    from ehdjax._reynolds import motor_travel
+    from ehdjax.internal import motor_travel
 
     x0 = rigid_central_gap(experiment, run, initial_gap_m, times)
     durations, velocities = run.segments
@@ -37,14 +37,10 @@ def preload_plotting() -> None:
 
 
 def _figure(width: float, height: float, columns: int = 1):
-    """A matplotlib Figure and its axes, without pyplot (no GUI backend, no figure
-    registry) and with fixed margins instead of ``tight_layout``: cheaper to draw."""
-    from matplotlib.figure import Figure
+    """A matplotlib Figure and its axes (``ehdjax.internal.figure``)."""
+    from ehdjax.internal import figure
 
-    fig = Figure(figsize=(width, height))
-    fig.subplots_adjust(left=0.1 / columns ** 0.5, right=0.97, bottom=0.13, top=0.9,
-                        wspace=0.35)
-    return fig, [fig.add_subplot(1, columns, k + 1) for k in range(columns)]
+    return figure(width, height, columns)
 
 
 def write_plots(out: Path, experiment, result, predictions) -> None:

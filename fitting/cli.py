@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 # Light imports only (argparse helpers); the solver loads after parsing.
-from ehdjax.cli import UsageError, positive_number
+from ehdjax.internal import UsageError, positive_number
 
 
 def _count(text: str) -> int:
@@ -75,17 +75,12 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    from ehdjax._config import configure_for_cli
+    from ehdjax import configure_for_cli
 
     configure_for_cli("fit-modulus")
-    try:
-        return _run(args)
-    except UsageError as err:
-        print(f"fit-modulus: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:  # Ctrl-C: the output folder is written whole or not at all
-        print(f"fit-modulus: interrupted; {args.out} left as it was", file=sys.stderr)
-        return 130
+    from ehdjax.internal import exit_code
+
+    return exit_code("fit-modulus", args.out, lambda: _run(args))
 
 
 def _settings(args):
@@ -124,8 +119,8 @@ def _settings(args):
 
 
 def _run(args) -> int:
-    from ehdjax._experiment import ExperimentError, load_experiment
-    from ehdjax._output import OutputExistsError, atomic_output, check_output_folder
+    from ehdjax.internal import ExperimentError, load_experiment
+    from ehdjax.internal import OutputExistsError, atomic_output, check_output_folder
 
     from . import EXAMPLE
 
@@ -154,12 +149,14 @@ def _run(args) -> int:
     if any(r.has_response for r in experiment.runs):
         counts.append(f"{sum(r.response_G.size for r in experiment.runs)} G* points")
     say(f"fitting {path} ({', '.join(counts)}, {len(experiment.runs)} runs)")
-    from ehdjax._config import cache_dir
+    from ehdjax.internal import cache_dir
 
     if not args.no_plots:
         import threading
 
-        threading.Thread(target=_preload_plotting, daemon=True).start()
+        from ._report import preload_plotting
+
+        threading.Thread(target=preload_plotting, daemon=True).start()
     try:
         result = fit(experiment, settings, progress=say, cache=cache_dir(),
                      keep_prediction=not args.no_plots)
@@ -188,18 +185,6 @@ def _run(args) -> int:
     if not result.converged:
         print(f"fit-modulus: did not converge: {result.reason}", file=sys.stderr)
     return 0 if result.valid else 1
-
-
-def _preload_plotting() -> None:
-    """matplotlib's import (0.5 s, holding the GIL), once the fit's programs are traced:
-    imported at the start, it competed for the interpreter with the tracing the fit waits
-    for; after it, it runs while the main thread waits on XLA (``docs/numerics.md``)."""
-    from ehdjax._exported import wait_for_tracing
-
-    from ._report import preload_plotting
-
-    wait_for_tracing()
-    preload_plotting()
 
 
 def _payload(result, path) -> dict:

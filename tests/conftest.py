@@ -4,7 +4,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._config
+os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._commands.environment
 
 import jax  # noqa: E402
 

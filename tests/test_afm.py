@@ -1,4 +1,4 @@
-"""The AFM force-curve reader (ehdjax._afm) on real instrument files and on bad input.
+"""The AFM force-curve reader (ehdjax._experiment.afm) on real instrument files and on bad input.
 
 The example files in tests/data/afm/ come from afmformats' own test data (see the README
 there); the .tab and .h5 files are written here by afmformats itself from the JPK file.
@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ehdjax._afm import AfmCurve, AfmError, read_afm_curve
+from ehdjax._experiment.afm import AfmCurve, AfmError, read_afm_curve
 
 DATA = Path(__file__).parent / "data" / "afm"
 JPK = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
@@ -191,7 +191,7 @@ def test_no_traceback_on_stderr(afmformats, tmp_path):
     # Without logging configured, Python prints afmformats' logged traceback to stderr.
     path = tmp_path / "garbage.ibw"
     path.write_bytes(b"\x00\x01 not igor")
-    code = ("import sys; from ehdjax._afm import AfmError, read_afm_curve\n"
+    code = ("import sys; from ehdjax._experiment.afm import AfmError, read_afm_curve\n"
             "try:\n    read_afm_curve(sys.argv[1])\n"
             "except AfmError as exc:\n    print(exc)\n")
     out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
@@ -294,7 +294,7 @@ def test_without_afmformats(monkeypatch):
 
 
 def test_import_does_not_import_afmformats():
-    code = "import sys, ehdjax._afm; print('afmformats' in sys.modules)"
+    code = "import sys, ehdjax._experiment.afm; print('afmformats' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=Path(__file__).parent.parent)
     assert out.stdout.strip() == "False"

@@ -1,4 +1,5 @@
-"""All runs in one program (ehdjax._batch) and its numpy-only layout (ehdjax._layout)."""
+"""All runs in one program (ehdjax._numerics.batch) and its numpy-only layout
+(ehdjax._experiment.layout)."""
 
 import warnings
 
@@ -7,9 +8,12 @@ import numpy as np
 import pytest
 
 import ehdjax as ej
-from ehdjax import _batch, _layout, _runs
-from ehdjax._experiment import load_experiment
-from ehdjax._sampling import gap_at_points
+from ehdjax._numerics import batch as _batch
+from ehdjax._experiment import layout as _layout
+from ehdjax._experiment.scenes import scene_for
+from ehdjax._physics.parameters import FilmSpec, run_parameters
+from ehdjax._experiment.load import load_experiment
+from ehdjax._physics.sampling import gap_at_points
 
 EXAMPLE = "fitting/example/experiment.toml"
 
@@ -39,16 +43,19 @@ def _experiments(tmp_path):
     return [load_experiment(EXAMPLE), load_experiment(tmp_path / "layer.toml")]
 
 
-def test_layout_matches_the_fits_grid_and_sampling(tmp_path):
-    # The command's numpy-only copy must stay the rule the fit uses (ehdjax._runs).
-    for exp in _experiments(tmp_path):
+def test_experiments_and_sweeps_share_one_covering_rule(tmp_path):
+    # experiment_grid (the commands and the fit) and sweep_grid (ej.sweep) are one rule
+    # (ehdjax._physics.grid.covering_grid): a run without profiles, swept at its own
+    # velocity, must get the same grid either way, a bonded layer's included.
+    import dataclasses
+
+    exp = load_experiment(tmp_path / "layer.toml") if (tmp_path / "layer.toml").exists() \
+        else _experiments(tmp_path)[1]
+    for run in exp.runs:
+        one = dataclasses.replace(exp, runs=(run,))
+        scene = scene_for(exp, run, 1.08e6)
         for n in (61, 241):
-            assert _layout.experiment_grid(exp, n=n) == _runs.grid_for(exp, n=n)
-        for run in exp.runs:
-            length = float(np.sqrt(2 * exp.radius_m * run.initial_gap_m))
-            a, b = _layout.run_sampling(run, length), _runs.sampling_for(run, length)
-            for name in ("times", "time_index", "r_m", "h_m"):
-                assert np.array_equal(getattr(a, name), getattr(b, name)), name
+            assert _layout.experiment_grid(one, n=n) == ej.sweep_grid(scene, run.t_end_s, n=n)
 
 
 def test_pad_times_keeps_every_time_and_stays_increasing():
@@ -73,10 +80,10 @@ def test_one_program_equals_separate_solves(tmp_path):
             dict(velocity=355e-9, initial_gap=2.4e-6, stop=12.0, ts=np.linspace(0, 20, 11))]
     # every motor is a schedule in the program (an approach to its stop or end is one
     # segment); the run by run reference uses the approach-and-stop drive
-    rows = [_batch.run_parameters(
+    rows = [run_parameters(
         0.2, 0.0175, 165.3, ([r["ts"][-1] if r["stop"] is None else r["stop"]],
                              [r["velocity"]]), r["initial_gap"], 1.08e6, 0.5) for r in runs]
-    film = _batch.FilmSpec(layer=False, kelvin_voigt=False)
+    film = FilmSpec(layer=False, kelvin_voigt=False)
     cache = tmp_path / "cache"
     first = _batch.simulate_runs(film, rows, [r["ts"] for r in runs], grid, cache=cache)
     assert len(list((cache / "programs").glob("*.jaxexport"))) == 1
@@ -92,7 +99,7 @@ def test_one_program_equals_separate_solves(tmp_path):
         assert np.max(np.abs(one.force - np.asarray(ref.force))) < 1e-12 * float(
             np.max(np.asarray(ref.force)))
         assert np.array_equal(one.h, two.h) and np.array_equal(one.ts, r["ts"])
-        # the numpy gap at measured points is ehdjax._sampling's formula
+        # the numpy gap at measured points is ehdjax._physics.sampling's formula
         idx = np.array([0, 3, len(r["ts"]) - 1])
         pts = np.array([0.0, 3e-5, 2e-4])
         assert np.allclose(one.gap_at(0.0175, idx, pts),
@@ -105,9 +112,9 @@ def test_one_program_for_a_viscoelastic_layer():
     # takes as an argument: the Kelvin-Voigt layer must match its separate solve too.
     grid = ej.layer_grid(33, 330e-6 / np.sqrt(2 * 0.0175 * 2.5e-6))
     ts = np.linspace(0.0, 20.0, 9)
-    row = _batch.run_parameters(0.2, 0.0175, 165.3, ([20.0], [137e-9]), 2.5e-6, 1.08e6,
+    row = run_parameters(0.2, 0.0175, 165.3, ([20.0], [137e-9]), 2.5e-6, 1.08e6,
                                 0.5, 330e-6, 1.5e5)
-    (one,) = _batch.simulate_runs(_batch.FilmSpec(layer=True, kelvin_voigt=True), [row],
+    (one,) = _batch.simulate_runs(FilmSpec(layer=True, kelvin_voigt=True), [row],
                                   [ts], grid)
     film = ej.KelvinVoigt(ej.BondedLayer(1.08e6, 0.5, 330e-6), 1.5e5)
     ref = ej.simulate(ej.paper_scene(solid=film), ts, grid)
@@ -122,9 +129,9 @@ def test_schedules_of_different_lengths_in_one_program():
     grid = ej.make_grid(n=41)
     programs = [([20.0, 5.0, 20.0], [137e-9, 0.0, -137e-9]), ([30.0], [355e-9])]
     times = [np.linspace(0.0, 45.0, 10), np.linspace(0.0, 30.0, 6)]
-    rows = [_batch.run_parameters(0.2, 0.0175, 165.3, seg, 2.5e-6, 1.08e6, 0.5)
+    rows = [run_parameters(0.2, 0.0175, 165.3, seg, 2.5e-6, 1.08e6, 0.5)
             for seg in programs]
-    sols = _batch.simulate_runs(_batch.FilmSpec(layer=False, kelvin_voigt=False), rows,
+    sols = _batch.simulate_runs(FilmSpec(layer=False, kelvin_voigt=False), rows,
                                 times, grid)
     for seg, ts, one in zip(programs, times, sols):
         scene = ej.Scene(ej.Fluid(0.2), ej.Sphere(0.0175),

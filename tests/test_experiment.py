@@ -5,8 +5,6 @@ Pure numpy: no jax is imported, so these run in a fraction of a second.
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import re
 import subprocess
 import sys
@@ -17,16 +15,16 @@ import pytest
 
 
 def _load_module():
-    """The module under test; loaded from its file if the package ``__init__`` fails."""
-    try:
-        return importlib.import_module("ehdjax._experiment")
-    except Exception:  # a half-written package __init__ must not hide this module's tests
-        path = Path(__file__).resolve().parents[1] / "ehdjax" / "_experiment.py"
-        spec = importlib.util.spec_from_file_location("_ehdjax_experiment", path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module  # dataclasses look their module up here
-        spec.loader.exec_module(module)
-        return module
+    """The reader's public pieces, as one namespace (they live in three modules)."""
+    import types
+
+    from ehdjax._experiment import columns, load, model
+    from ehdjax._physics import estimates
+
+    return types.SimpleNamespace(
+        ExperimentError=model.ExperimentError, load_experiment=load.load_experiment,
+        write_profiles_csv=columns.write_profiles_csv,
+        estimate_initial_gap=estimates.estimate_initial_gap)
 
 
 ex = _load_module()
@@ -197,7 +195,8 @@ def test_estimate_initial_gap_uses_only_the_earliest_frame():
 
 
 def test_estimate_initial_gap_rejects_no_points():
-    with pytest.raises(ExperimentError, match="no points"):
+    # a ValueError (the physics knows no files); ExperimentError is one too
+    with pytest.raises(ValueError, match="no points"):
         ex.estimate_initial_gap([], [], [], RADIUS_M)
 
 
@@ -573,16 +572,16 @@ def test_write_profiles_refuses_unloadable_points(tmp_path):
 
 
 def test_module_does_not_import_jax():
-    # Reading a data file must stay cheap: load the module file alone and look.
-    path = Path(__file__).resolve().parents[1] / "ehdjax" / "_experiment.py"
+    # Reading a data file must stay cheap: every module of the experiment layer imports
+    # without JAX (or equinox), whatever the package's __init__ does.
     code = (
-        "import importlib.util, sys\n"
-        f"spec = importlib.util.spec_from_file_location('m', {str(path)!r})\n"
-        "m = importlib.util.module_from_spec(spec); sys.modules['m'] = m\n"
-        "spec.loader.exec_module(m)\n"
-        "assert 'jax' not in sys.modules, 'jax was imported'\n"
+        "import sys, pkgutil, importlib, ehdjax._experiment as e\n"
+        "for m in pkgutil.iter_modules(e.__path__):\n"
+        "    importlib.import_module('ehdjax._experiment.' + m.name)\n"
+        "bad = [n for n in ('jax', 'equinox') if n in sys.modules]\n"
+        "assert not bad, f'{bad} imported'\n"
     )
-    subprocess.run([sys.executable, "-c", code], check=True)
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).parents[1])
 
 
 # ----------------------------------------------------------------------- unit mistakes

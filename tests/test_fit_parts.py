@@ -124,6 +124,8 @@ def test_richardson_correction_of_a_second_order_sequence(q):
 
     fine_error = float(r[0][0] + c_fine[0] - r_inf)
     coarse_error = fine_error - float(err[0])
-    assert fine_error == pytest.approx(left(hs[1], hs[2]), rel=1e-9)
-    assert coarse_error == pytest.approx(left(hs[0], hs[1]), rel=1e-9)
+    # 1e-8: fine_error (6e-6) is r ~ 1 minus r_inf, so one ulp of r is 3.5e-11 of it; a
+    # wrong extrapolation is O(1).
+    assert fine_error == pytest.approx(left(hs[1], hs[2]), rel=1e-8)
+    assert coarse_error == pytest.approx(left(hs[0], hs[1]), rel=1e-8)
     assert abs(fine_error) < abs(err[0]) < abs(coarse_error)

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import fitting
+from ehdjax.internal import cut_force
 from fitting._data import data_set
 from fitting._model import Layout, Model, Tolerance, fit_grid, make_batch
 
@@ -132,9 +133,9 @@ def test_force_fitted_until_the_models_gap_leaves_the_contact_out():
     # The fit starts here from the quarter-force cut (to 0.185 s, past that gap), and
     # must move the cut to where its own fitted model reaches 20 nm.
     rng = np.random.default_rng(3)
-    noisy = dataclasses.replace(
+    noisy = cut_force(dataclasses.replace(
         run, force_all_N=run.force_all_N + FORCE_NOISE_N * rng.standard_normal(
-            run.force_all_N.size)).cut_force(quarter)
+            run.force_all_N.size)), quarter)
     experiment = dataclasses.replace(experiment, runs=(noisy,))
     result = fitting.fit(experiment, fitting.FitSettings(grid_n=GRID_N, model="elastic"))
     assert result.valid, result.warnings

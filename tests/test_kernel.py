@@ -53,18 +53,17 @@ def test_matrix_cached_and_read_only():
 
 def test_kernel_near_singularity_accurate():
     # Quadrature check: doubling the Gauss points must not move the matrix.
-    from ehdjax import _kernel
-
+    from ehdjax._physics import kernel as _kernel
     grid = make_grid(n=41)
     m1 = _kernel.influence_matrix.__wrapped__(grid)
     old = _kernel._N_GAUSS
     try:
         _kernel._N_GAUSS = 2 * old
-        _kernel._graded_rule.cache_clear()
+        _kernel.graded_rule.cache_clear()
         m2 = _kernel.influence_matrix.__wrapped__(grid)
     finally:
         _kernel._N_GAUSS = old
-        _kernel._graded_rule.cache_clear()
+        _kernel.graded_rule.cache_clear()
     # Measured 2e-9 (24 -> 48 points): five orders below the discretisation error of
     # the matrix (1e-4 at N = 161 above), so the quadrature never limits accuracy.
     assert np.max(np.abs(m1 - m2)) / np.max(np.abs(m1)) < 1e-8

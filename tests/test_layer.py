@@ -1,6 +1,6 @@
 """The bonded elastic layer: C(x), the correction matrix, its limits and the model.
 
-Independent references used here (none of them shares code with ``ehdjax._layer``):
+Independent references used here (none of them shares code with ``ehdjax._physics.layer``):
 - C(x) from a numerical solution of the layer's boundary-value problem in Hankel space
   (Navier's equations, or Stokes-like equations at nu = 0.5, integrated with a matrix
   exponential);
@@ -18,17 +18,17 @@ import jax
 import jax.numpy as jnp
 
 import ehdjax
-from ehdjax import _kernel
-from ehdjax._layer import (
+from ehdjax._physics import kernel as _kernel
+from ehdjax._physics.layer import (
     S_CUT,
     BondedLayer,
     correction_kernel_g,
     layer_c_minus_one,
     layer_correction_matrix,
-    layer_grid,
     layer_transfer,
 )
-from ehdjax._solids import half_space_factor
+from ehdjax._physics.grid import layer_grid
+from ehdjax._physics.films import half_space_factor
 
 # --------------------------------------------------------------------------- references
 
@@ -116,7 +116,7 @@ def _half_space_phi(r, xi):
 
 
 def _m_rows(grid, rows):
-    """Rows of the half-space matrix M (from ehdjax._kernel, row by row: large grids)."""
+    """Rows of the half-space matrix M (from ehdjax._physics.kernel, row by row: large grids)."""
     out = np.zeros((len(rows), grid.n))
     for n, i in enumerate(rows):
         left, right = _kernel._row_integrals(grid.r[i], grid.r[:-1], grid.r[1:])
@@ -151,7 +151,9 @@ def test_c_minus_one_is_stable():
     for nu in (0.0, 0.3, 0.5):
         a, b = 3 - 4 * nu, 5 - 12 * nu + 8 * nu**2
         naive = (a * np.sinh(2 * x) - 2 * x) / (a * np.cosh(2 * x) + 2 * x**2 + b) - 1
-        np.testing.assert_allclose(np.asarray(layer_c_minus_one(x, nu)), naive, atol=1e-14)
+        # 1e-13: both forms are O(1) with a few ulp of CPU-dependent error (4e-16
+        # measured); a wrong a or b moves C - 1 by >= 1e-3.
+        np.testing.assert_allclose(np.asarray(layer_c_minus_one(x, nu)), naive, atol=1e-13)
     # The naive form is inf/inf past x ~ 355; the stable one decays to 0.
     big = np.asarray(layer_c_minus_one(jnp.asarray([400.0, 1e4]), 0.5))
     assert np.all(np.isfinite(big)) and np.all(np.abs(big) < 1e-300)
@@ -357,7 +359,10 @@ def test_bonded_layer_compliance_and_simulation():
     comp = np.asarray(layer.compliance(scales, grid))
     lam = float(half_space_factor(layer, scales))
     dm = np.asarray(layer_correction_matrix(grid, 330e-6 / float(scales.radius), 0.5))
-    np.testing.assert_allclose(comp, lam * (ehdjax.influence_matrix(grid) + dm), rtol=1e-13)
+    # Small entries of M + dM cancel to 3e-7 of the largest: any reordering of the sums
+    # moves them ~1e-12 relative; a wrong lam or a missing dM is O(1).
+    want = lam * (ehdjax.influence_matrix(grid) + dm)
+    np.testing.assert_allclose(comp, want, rtol=1e-12, atol=1e-13 * np.max(np.abs(want)))
 
     ts = jnp.linspace(0.0, 20.0, 5)
     sol_hs = ehdjax.simulate(scene_hs, ts, grid)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from ehdjax import SolverOptions
-from ehdjax._experiment import MODEL_GAP_FLOOR_M, ExperimentError, load_experiment
-from ehdjax._trajectory import record_noise, simplify
+from ehdjax._experiment.load import MODEL_GAP_FLOOR_M, ExperimentError, load_experiment
+from ehdjax._experiment.trajectory import record_noise, simplify
 
 AFM_FILE = Path(__file__).parent / "data" / "afm" / "fmt-jpk-fd_spot3-0192.jpk-force"
 HEAD = """[fluid]
@@ -111,7 +111,7 @@ def test_afm_file_gives_force_data_and_a_measured_drive(tmp_path):
     assert run.force_until_gap_m == 1e-9 and run.force_all_t_s[0] == 0.0
     assert run.force_all_N.size == run.force_all_t_s.size > run.force_N.size > 100
     assert np.max(run.force_N) <= 0.25 * np.max(run.force_all_N)
-    from ehdjax._reynolds import rigid_gap
+    from ehdjax._physics.reynolds import rigid_gap
     x0 = rigid_gap(1e-3, 5e-6, 0.05, run.segments, 3e-6, run.force_all_t_s)
     assert np.all(x0[:run.force_N.size] > 1e-9)
     np.testing.assert_array_equal(run.force_N, run.force_all_N[:run.force_N.size])

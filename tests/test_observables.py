@@ -1,4 +1,4 @@
-"""Tests of ehdjax._observables: synthetic profiles with known answers, then one real run.
+"""Tests of ehdjax._physics.observables: synthetic profiles with known answers, then one real run.
 
 The synthetic cases build genuine ``ehdjax.Solution`` objects from numpy arrays, so the
 observables are tested on the type the solver returns. The real run is the paper's thick
@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 import ehdjax
-from ehdjax import _observables as ob
-
+from ehdjax._physics import observables as ob
 jax.config.update("jax_enable_x64", True)
 
 R = 0.0175  # sphere radius, m (Table S1)
@@ -113,13 +112,15 @@ def test_dimple_time_interpolates_the_curvature_crossing():
     h -= h.min() - 100e-9  # one shift for all rows keeps every gap positive
     sol = make_solution(ts, r, h)
     # Linear interpolation of a linear curvature is exact.
-    assert ob.dimple_time(sol) == pytest.approx(t_d, rel=1e-12)
+    # 1e-9: the 4-node fit sees c r^2 ~ 3e-10 m on a 1.9e-4 m gap, so round-off (BLAS-
+    # dependent) leaves ~1e-10 on c and ~1e-11 on t_d; a wrong interpolation is >= 2e-2.
+    assert ob.dimple_time(sol) == pytest.approx(t_d, rel=1e-9)
     # Invalid rows are ignored: a run stopping before t_d sees no dimple; one stopping
     # after it sees the same t_d.
     before = make_solution(ts, r, h, valid=ts <= 12.0)
     after = make_solution(ts, r, h, valid=ts <= 15.0)
     assert ob.dimple_time(before) is None
-    assert ob.dimple_time(after) == pytest.approx(t_d, rel=1e-12)
+    assert ob.dimple_time(after) == pytest.approx(t_d, rel=1e-9)  # as above
     assert np.isnan(ob.central_curvature(after)[-1])
 
 

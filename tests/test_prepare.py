@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import fitting
-from ehdjax import _exported
+from ehdjax._numerics import programs as _exported
 from fitting._fit import FitSettings, _Context
 from fitting._parameters import Layout
 
@@ -174,29 +174,3 @@ def test_queued_builds_trace_in_the_order_queued():
     assert all(np.allclose(c(np.ones(2)), 2.0) for c in compiled)
     for key in keys:
         _exported._PROGRAMS.pop(key)
-
-
-def test_wait_for_tracing_returns_once_the_queue_is_traced():
-    # The fit command imports matplotlib (0.5 s holding the GIL) only after the tracing
-    # thread is done, so wait_for_tracing must block while a queued build is being traced
-    # and return after it: checked here with a build held open until released.
-    import threading
-
-    import jax
-
-    release, done = threading.Event(), threading.Event()
-
-    def lower():
-        release.wait(60)
-        return jax.jit(lambda x: x + 1.0).lower(np.ones(2))
-
-    key = ("test-wait-for-tracing", time.monotonic())
-    _exported.program(key, lower, background=True)
-    waiter = threading.Thread(target=lambda: (_exported.wait_for_tracing(), done.set()))
-    waiter.start()
-    assert not done.wait(0.5)  # the build is still being traced
-    release.set()
-    assert done.wait(60)
-    assert np.allclose(_exported.program(key, None)(np.ones(2)), 2.0)
-    _exported._PROGRAMS.pop(key)
-    waiter.join()

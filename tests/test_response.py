@@ -18,9 +18,9 @@ import pytest
 from scipy import integrate, optimize, special
 
 import ehdjax as ej
-from ehdjax import _response as R
-from ehdjax import _response_cli as response_cli
-from ehdjax._layer import layer_transfer
+from ehdjax._numerics import response as R
+from ehdjax._commands import response as response_cli
+from ehdjax._physics.layer import layer_transfer
 
 ETA, RADIUS, F_HZ, E, NU = 0.2, 0.0175, 20.0, 1e9, 0.5
 OMEGA = 2 * np.pi * F_HZ
@@ -70,7 +70,9 @@ def test_spectral_route_equals_direct_solves():
     for solid in (ej.HalfSpace(E, NU), ej.KelvinVoigt(ej.HalfSpace(E, NU), 3e6)):
         fast = g_at(solid, gaps, grid, freqs=(5.0, F_HZ))
         slow = g_at(solid, gaps, grid, freqs=(5.0, F_HZ), method="solve")
-        np.testing.assert_allclose(fast, slow, rtol=1e-9)
+        # 1e-8: the spectral sum inherits the eigenvector conditioning of A V = M V
+        # diag(mu): 3-4.4e-11 measured across BLAS kernels; a wrong pole or weight is O(1).
+        np.testing.assert_allclose(fast, slow, rtol=1e-8)
 
 
 def test_G_does_not_depend_on_the_spring():
@@ -79,7 +81,9 @@ def test_G_does_not_depend_on_the_spring():
     for k in (1.0, 1e3, 1e7):
         coupled, x_hat = R.spring_coupled_response(scene(ej.HalfSpace(E, NU), k), F_HZ, D_C,
                                                    grid)
-        assert abs(complex(coupled) - g) < 1e-10 * abs(g)
+        # 1e-8: g is the spectral route's, which matches direct solves to 3-4e-11 (BLAS-
+        # dependent); a spring leaking into G is O(1) at k = 1 N/m.
+        assert abs(complex(coupled) - g) < 1e-8 * abs(g)
         assert abs(complex(x_hat) - (-1 / (1 + g / k))) < 1e-10  # x0_hat / A
 
 
@@ -199,7 +203,9 @@ def test_approach_reduces_to_the_held_state_as_V_vanishes():
     gaps = np.array([0.3, 3.0]) * D_C
     for solid in (ej.HalfSpace(E, NU), ej.KelvinVoigt(ej.HalfSpace(E, NU), 3e6)):
         held = g_at(solid, gaps, GRID, method="solve")
-        np.testing.assert_allclose(approach_G(solid, gaps, 0.0), held, rtol=1e-12)
+        # 1e-11: at V = 0 the two routes differ by round-off (1.4e-14 measured); a wrong
+        # V-independent term is O(1).
+        np.testing.assert_allclose(approach_G(solid, gaps, 0.0), held, rtol=1e-11)
         tiny = 1e-12 * OMEGA * gaps[0]  # V / (omega D) = 1e-12
         np.testing.assert_allclose(approach_G(solid, gaps, tiny), held, rtol=1e-11)
 
@@ -213,8 +219,10 @@ def test_rigid_wall_gains_the_drainage_stiffness_exactly():
     held = g_at(ej.Rigid(), gaps, GRID, method="solve")[0]
     dg = approach_G(ej.Rigid(), gaps, velocity)[0] - held
     dg2 = approach_G(ej.Rigid(), gaps, 2 * velocity)[0] - held
-    assert np.all(np.abs(dg.imag) < 1e-9 * np.abs(dg)), dg
-    np.testing.assert_allclose(dg2, 2 * dg, rtol=1e-9)  # p0 is linear in V
+    # 1e-8: dg is a difference of two G* 300-3000x its size, so round-off leaves ~4e-11
+    # |dg| (measured); a real imaginary drainage term, or one nonlinear in V, is O(|dg|).
+    assert np.all(np.abs(dg.imag) < 1e-8 * np.abs(dg)), dg
+    np.testing.assert_allclose(dg2, 2 * dg, rtol=1e-8)  # p0 is linear in V
     # 0.99914 here: the grid's accuracy (the rigid limit's, on make_grid(81))
     np.testing.assert_allclose(dg.real / drainage_stiffness(velocity, gaps), 1.0, atol=2e-3)
     sc = scene(ej.Rigid())
@@ -348,7 +356,7 @@ def test_approach_model_is_jittable_and_differentiable_in_V_and_E():
 
 
 def _command(tmp_path, *extra):
-    return [sys.executable, "-m", "ehdjax._response_cli", "response",
+    return [sys.executable, "-m", "ehdjax.cli", "response",
             str(tmp_path / "exp.toml"), *extra]
 
 

@@ -85,8 +85,11 @@ def test_joint_residuals_are_the_time_domain_then_the_response_ones():
     _, r_joint, j_joint = Model(batch=batch, response=response, **build).jacobian(theta)
     _, r_time, j_time = Model(batch=batch, **build).jacobian(theta)
     _, r_g, j_g = Model(batch=None, response=response, **build).jacobian(theta)
-    assert np.array_equal(r_joint, np.concatenate([r_time, r_g]))
-    assert np.array_equal(j_joint, np.concatenate([j_time, j_g]))
+    # Three separately compiled programs may order sums differently: round-off is ~1e-13
+    # of the gap; a misplaced or misweighted block is O(1).
+    r_cat, j_cat = np.concatenate([r_time, r_g]), np.concatenate([j_time, j_g])
+    np.testing.assert_allclose(r_joint, r_cat, rtol=1e-9, atol=1e-9 * np.max(np.abs(r_joint)))
+    np.testing.assert_allclose(j_joint, j_cat, rtol=1e-9, atol=1e-9 * np.max(np.abs(j_joint)))
     assert np.all(j_g[:, 2] == 0.0) and np.any(j_g[:, :2] != 0.0)
 
 

@@ -13,7 +13,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import ehdjax as ej
-from ehdjax._integrate import _simulate
+from ehdjax._numerics.integrate import _simulate
 from test_solver import GRID, _volume_balance_error
 
 K, H00, V = 165.3, 2.5e-6, 137e-9
@@ -134,7 +134,7 @@ def test_retraction_reverses_the_force(thick_film_run):
     f = np.asarray(sol.force)
     assert np.all(f[(ts > 1.0) & (ts <= 25.0)] > 0)
     assert np.all(f[ts > 30.0] < 0)
-    from ehdjax.cli import min_pressure
+    from ehdjax._commands.simulate import min_pressure
 
     assert min_pressure(sol) < 0 and min_pressure(sol) == pytest.approx(
         float(np.min(np.asarray(sol.p))))

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import ehdjax as ej
-from ehdjax import _lubrication as lub
-from ehdjax._integrate import _simulate, build_dynamics
+from ehdjax._physics import lubrication as lub
+from ehdjax._numerics.integrate import _simulate, build_dynamics
 
 # Small grid shared by most tests so compiled functions are reused.
 GRID = ej.make_grid(n=61)
@@ -233,10 +233,10 @@ def test_traced_program_holds_no_host_callbacks():
     # cache, and CPU devices run such programs one at a time. diffrax's input checks
     # (eqx.error_if) are callbacks by default; ehdjax traces them in their callback-free
     # form. Fails if a callback creeps back in (a new check, a debug print).
-    from ehdjax._integrate import _checks_without_callbacks
+    from ehdjax._numerics.callbacks import checks_without_callbacks
 
     scene = _scene(ej.KelvinVoigt(ej.HalfSpace(E, 0.5), 1e5))
-    with _checks_without_callbacks():
+    with checks_without_callbacks():
         text = _simulate.lower(scene, jnp.asarray(TS), GRID, ej.SolverOptions()).as_text()
     assert "callback" not in text.lower()
     # ...and outside that context the same program does hold them, so the check above
@@ -246,7 +246,7 @@ def test_traced_program_holds_no_host_callbacks():
 
 
 def test_equinox_private_error_internals():
-    # ehdjax._integrate._checks_without_callbacks patches these private globals of
+    # ehdjax._numerics.callbacks.checks_without_callbacks patches these private globals of
     # equinox for library users who did not set EQX_ON_ERROR=nan. Fails loudly the day
     # an equinox release renames or removes them (the patch would then do nothing, and
     # programs would stop reaching JAX's persistent cache).
@@ -256,16 +256,16 @@ def test_equinox_private_error_internals():
         assert hasattr(errors, name), f"equinox._errors.{name} is gone: update ehdjax"
     assert errors.EQX_ON_ERROR in ("raise", "breakpoint", "nan", "off")
     # this test process did not set EQX_ON_ERROR, so the patch is the route in use
-    from ehdjax._integrate import _default_checks_are_callback_free
+    from ehdjax._numerics.callbacks import default_checks_are_callback_free
 
-    assert not _default_checks_are_callback_free()
+    assert not default_checks_are_callback_free()
 
 
 def test_commands_route_eqx_on_error_nan_needs_no_patch():
     # The commands set the documented EQX_ON_ERROR=nan before equinox is imported; then
     # equinox's checks are callback-free as they stand and the patch is skipped.
-    code = ("from ehdjax._config import configure_for_cli; configure_for_cli(); "
-            "from ehdjax._integrate import _default_checks_are_callback_free as f; "
+    code = ("from ehdjax._commands.environment import configure_for_cli; configure_for_cli(); "
+            "from ehdjax._numerics.callbacks import default_checks_are_callback_free as f; "
             "print(f())")
     env = {k: v for k, v in os.environ.items() if k != "EQX_ON_ERROR"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -282,7 +282,7 @@ def test_rodas5p_continuous_extension_is_fourth_order():
     # drift seen between h = 0.2 and 0.1.
     import diffrax
 
-    from ehdjax._rosenbrock import Rodas5P
+    from ehdjax._numerics.rosenbrock import Rodas5P
 
     def rhs(t, y, args):
         return -2.0 * (y - jnp.cos(t)) - jnp.sin(t)
@@ -307,7 +307,7 @@ def test_structured_stage_factorisation_matches_dense_jacobian(far_field, kind):
     # matrix-free product. A wrong assembly would only lower Rodas5P's order, which
     # converged-run tests can miss; compare with the dense forward-mode Jacobian
     # directly, away from the initial state. Both are exact: round-off bound.
-    from ehdjax._rosenbrock import dense_factor
+    from ehdjax._numerics.linalg import LUFactors, dense_factor
 
     grid = ej.make_grid(n=31, far_field=far_field)
     solid = ej.HalfSpace(E, 0.5) if kind == "elastic" else ej.KelvinVoigt(ej.HalfSpace(E, 0.5), 1e5)
@@ -324,7 +324,7 @@ def test_structured_stage_factorisation_matches_dense_jacobian(far_field, kind):
     mass = dyn.mass_matrix()
     b = jnp.asarray(rng.standard_normal(y.shape))
     for k in range(2):  # solve, then transpose solve
-        got = dyn.factor(mass, f, t, y, c)[k](b)
+        got = dyn.factor(mass, f, t, y, c, LUFactors.of)[k](b)
         want = dense_factor(mass, f, t, y, c)[k](b)
         assert float(jnp.max(jnp.abs(got - want))) < 1e-9 * float(jnp.max(jnp.abs(want)))
     x = jnp.asarray(rng.standard_normal(y.shape))

@@ -135,8 +135,8 @@ def _volume_mismatch(scene, sol, grid=GRID):
     import jax
     import jax.numpy as jnp
 
-    from ehdjax import _lubrication as lub
-    from ehdjax._integrate import build_dynamics
+    from ehdjax._physics import lubrication as lub
+    from ehdjax._numerics.integrate import build_dynamics
 
     _, scales = build_dynamics(scene, grid)
     h = np.asarray(sol.h) / float(scales.gap)

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import ehdjax as ej
-from ehdjax._observables import dimple_time
-from ehdjax._sweep import SweepResult, _sweep_compiled, deal_lanes, resolve_field, sweep
+from ehdjax._physics.observables import dimple_time
+from ehdjax._numerics.sweep import SweepResult, _sweep_compiled, deal_lanes, resolve_field, sweep
 
 GRID = ej.make_grid(n=41)
 TS = np.linspace(0.0, 20.0, 21)
@@ -151,7 +151,7 @@ SHARDED = textwrap.dedent("""
     import jax, numpy as np
     jax.config.update("jax_enable_x64", True)
     import ehdjax as ej
-    from ehdjax._sweep import sweep
+    from ehdjax._numerics.sweep import sweep
     warnings.simplefilter("ignore")
     assert len(jax.devices()) == 2, jax.devices()
     ts = np.linspace(0.0, 10.0, 11)

@@ -30,12 +30,12 @@ R_MAX_UM = 200.0
 
 def main(folder: Path = Path(__file__).parent) -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._config
+    os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._commands.environment
     import jax
 
     jax.config.update("jax_enable_x64", True)
     import ehdjax as ej
-    from ehdjax._sampling import gap_at_points
+    from ehdjax.internal import gap_at_points
 
     rng = np.random.default_rng(2026)
     solid = ej.KelvinVoigt(ej.HalfSpace(TRUTH["E_Pa"], TRUTH["nu"]), TRUTH["eta_s_Pa_s"])

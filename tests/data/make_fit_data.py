@@ -91,7 +91,7 @@ def _solver():
     import jax.numpy as jnp
 
     import ehdjax as ej
-    from ehdjax._sampling import gap_at_points
+    from ehdjax._physics.sampling import gap_at_points
 
     return ej, jnp, gap_at_points
 
@@ -269,7 +269,7 @@ RESPONSE_CASE = dict(apparatus={"viscosity": 0.05, "radius": 3e-3, "stiffness": 
 def write_response_case(folder: Path, name: str, case: dict) -> None:
     """G*(f, D) at converged resolution, noise-free, as a ``response`` run."""
     ej, _, _ = _solver()
-    from ehdjax._response import default_response_grid
+    from ehdjax._numerics.response import default_response_grid
 
     folder.mkdir(parents=True, exist_ok=True)
     app = case["apparatus"]

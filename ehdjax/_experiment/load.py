@@ -1,0 +1,574 @@
+"""Reading measured experiments: one TOML file plus one profiles CSV per run.
+
+The format is described in ``docs/data-format.md``. Everything the files hold is
+converted to SI here, at the edge, so the rest of the project only sees metres,
+seconds, pascals and newtons. Every mistake in the input is reported as an
+:class:`ExperimentError` whose message names the file, the line (CSV) or the key
+(TOML) and the offending value; suspicious but legal input (unknown keys, values that
+look like the wrong unit) gives an :class:`ExperimentWarning` instead.
+
+This module is pure numpy and the standard library on purpose: reading a file must
+not pull in jax.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the same parser under its old name
+    import tomli as tomllib  # type: ignore[no-redef]
+
+from .._physics.estimates import estimate_initial_gap, gap_from_force
+from .columns import (_check_increasing, _check_response_row, _check_time, _decode,
+                      _parses_as_float, _read_bytes, _read_columns, _read_force,
+                      _read_profiles)
+from .force_cut import cut_force, gap_cut, rigid_start
+from .model import (DRIVE_COLUMNS, MODEL_GAP_FLOOR_M, RESPONSE_COLUMNS, Experiment,
+                    ExperimentError, Run, _frozen, _warn)
+
+
+
+# Keys each table may hold. Used to flag typos, and to say where a misplaced key
+# belongs.
+_TOP_KEYS = ("fluid", "sphere", "spring", "film", "run")
+_TABLE_KEYS: dict[str, tuple[str, ...]] = {
+    "fluid": ("viscosity_Pa_s",),
+    "sphere": ("radius_m",),
+    "spring": ("stiffness_N_per_m",),
+    "film": ("poisson_ratio", "thickness_um"),
+    "run": ("velocity_nm_per_s", "profiles", "initial_gap_nm", "motor_stop_s", "duration_s",
+            "schedule", "force", "drive", "afm", "afm_segment", "afm_index",
+            "afm_max_force_N", "afm_force_offset_N", "fit_until_gap_nm", "response"),
+}
+_HOME_TABLE = {key: table for table, keys in _TABLE_KEYS.items() for key in keys}
+_REQUIRED_KEYS = {"fluid": "viscosity_Pa_s", "sphere": "radius_m",
+                  "spring": "stiffness_N_per_m", "film": "poisson_ratio"}
+
+
+# --------------------------------------------------------------------------- TOML
+
+
+def load_experiment(path: str | os.PathLike[str], *, require_runs: bool = True) -> Experiment:
+    """Read an experiment TOML file and the profiles CSVs it names.
+
+    Values are converted to SI. Raises :class:`ExperimentError` for any bad input.
+    ``require_runs=False`` (for ``ehdjax response``, which needs only the fluid, the
+    sphere and the film) makes ``[spring]`` and ``[[run]]`` optional: without them
+    ``stiffness_N_per_m`` is None and ``runs`` empty; given, they are checked as usual.
+    """
+    path = Path(path)
+    doc = _read_toml(path)
+    where = str(path)
+    _warn_unknown(doc, _TOP_KEYS, where, "top level")
+
+    viscosity = _required(doc, "fluid", "viscosity_Pa_s", where)
+    radius = _required(doc, "sphere", "radius_m", where)
+    if require_runs or "spring" in doc:
+        stiffness = _required(doc, "spring", "stiffness_N_per_m", where)
+    else:
+        stiffness = None
+    film = _table(doc, "film", where, required=True)
+    poisson = _number(film, "poisson_ratio", f"{where}: [film] ", required=True)
+    if not 0.0 <= poisson <= 0.5:
+        raise ExperimentError(
+            f"{where}: [film] poisson_ratio must lie in [0, 0.5], "
+            f"got {_show(film['poisson_ratio'])}"
+        )
+    thickness_um = _number(film, "thickness_um", f"{where}: [film] ", positive=True)
+    # Ranges no real apparatus leaves: a value outside is most likely in another unit.
+    _warn_outside(viscosity, 1e-4, 1e3, f"{where}: [fluid] viscosity_Pa_s",
+                  "no liquid lies outside 1e-4..1e3 Pa s (water is 1e-3): is it in mPa s "
+                  "(cP) instead of Pa s?")
+    _warn_outside(radius, 1e-7, 1.0, f"{where}: [sphere] radius_m",
+                  "real probes lie within 1e-7..1 m: is it in millimetres or micrometres "
+                  "instead of metres?")
+
+    tables = _run_tables(doc, where) if require_runs or doc.get("run") else []
+    runs = tuple(_parse_run(table, i, path, radius, viscosity, stiffness)
+                 for i, table in enumerate(tables, 1))
+    _warn_duplicate_names(runs, where)
+    return Experiment(
+        path=path,
+        viscosity_Pa_s=viscosity,
+        radius_m=radius,
+        stiffness_N_per_m=stiffness,
+        poisson_ratio=poisson,
+        thickness_m=None if thickness_um is None else thickness_um / 1e6,
+        runs=runs,
+    )
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    """Parse the TOML file, turning every read or syntax failure into ExperimentError."""
+    data = _read_bytes(path)
+    text = _decode(data, str(path))
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        # tomllib's message already carries "(at line L, column C)".
+        raise ExperimentError(f"{path}: TOML syntax error: {exc}") from None
+
+
+def _table(doc: Mapping[str, Any], name: str, where: str, *, required: bool) -> dict[str, Any]:
+    """The ``[name]`` table (empty if absent and optional), with unknown keys flagged."""
+    if name not in doc:
+        if required:
+            raise ExperimentError(
+                f"{where}: missing table [{name}] (it must set {_REQUIRED_KEYS[name]})"
+            )
+        return {}
+    table = doc[name]
+    if not isinstance(table, dict):
+        raise ExperimentError(
+            f"{where}: {name} must be a table written [{name}], got {_show(table)}"
+        )
+    _warn_unknown(table, _TABLE_KEYS[name], where, f"[{name}]")
+    return table
+
+
+def _required(doc: Mapping[str, Any], table: str, key: str, where: str) -> float:
+    """A required positive number ``key`` of table ``[table]``."""
+    values = _table(doc, table, where, required=True)
+    value = _number(values, key, f"{where}: [{table}] ", required=True, positive=True)
+    assert value is not None
+    return value
+
+
+def _number(
+    table: Mapping[str, Any],
+    key: str,
+    where: str,
+    *,
+    required: bool = False,
+    positive: bool = False,
+) -> float | None:
+    """``table[key]`` as a finite float, or None when optional and absent.
+
+    ``where`` names the file and table and ends in the separator before the key, so
+    messages read as key paths: ``"exp.toml: [fluid] "``, ``"exp.toml: [[run]] #2: "``.
+    """
+    if key not in table:
+        if required:
+            raise ExperimentError(f"{where}{key} is missing")
+        return None
+    value = table[key]
+    # bool is an int subclass in Python, but `true` is never a meaningful number here.
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        hint = " (remove the quotes)" if isinstance(value, str) and _parses_as_float(value) else ""
+        kind = "a positive number" if positive else "a number"
+        raise ExperimentError(f"{where}{key} must be {kind}, got {_show(value)}{hint}")
+    try:
+        number = float(value)
+    except OverflowError:  # TOML integers are unbounded in tomllib
+        number = math.inf
+    if not math.isfinite(number):
+        raise ExperimentError(f"{where}{key} must be finite, got {_show(value)}")
+    if positive and number <= 0.0:
+        raise ExperimentError(f"{where}{key} must be a positive number, got {_show(value)}")
+    return number
+
+
+
+
+def _show(value: Any) -> str:
+    """A value as the user would recognise it in their TOML file."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        text = repr(value)
+        return text if len(text) <= 30 else f"{text[:12]}...({len(text)} digits)"
+    if isinstance(value, str):
+        return f"the string {value!r}"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        return "an array"
+    return f"{type(value).__name__} {value!r}"
+
+
+def _warn_unknown(table: Mapping[str, Any], known: Sequence[str], where: str, label: str) -> None:
+    """Warn about keys that are not part of the format: most are typos."""
+    for key in table:
+        if key in known:
+            continue
+        message = f"{where}: {label}: unknown key {key!r} is ignored"
+        # A known key in the wrong table is more helpful to point home than to spell-check.
+        home = _HOME_TABLE.get(key)
+        if home is not None:
+            message += "; it belongs in " + ("a [[run]] table" if home == "run" else f"[{home}]")
+        elif close := difflib.get_close_matches(key, known, n=1):
+            message += f"; did you mean {close[0]!r}?"
+        _warn(message)
+
+
+def _warn_outside(value: float | None, low: float, high: float, where: str, hint: str) -> None:
+    """Warn when a value lies outside the range any real apparatus could have."""
+    if value is not None and not low <= value <= high:
+        _warn(f"{where} = {value:g} is implausible; {hint}")
+
+
+def _run_tables(doc: Mapping[str, Any], where: str) -> list[dict[str, Any]]:
+    """The ``[[run]]`` tables; at least one is required."""
+    runs = doc.get("run")
+    if runs is None or (isinstance(runs, list) and not runs):
+        raise ExperimentError(f"{where}: no [[run]] table; each run needs one")
+    if isinstance(runs, dict):
+        raise ExperimentError(
+            f"{where}: [run] must be written [[run]] (an array of tables, one per run)"
+        )
+    if not isinstance(runs, list) or not all(isinstance(r, dict) for r in runs):
+        raise ExperimentError(f"{where}: run must be [[run]] tables, got {_show(runs)}")
+    return runs
+
+
+def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float,
+               viscosity: float = 0.0, stiffness: float | None = None) -> Run:
+    """One ``[[run]]`` table, with its profiles and force read and converted to SI."""
+    where = f"{toml_path}: [[run]] #{index}"
+    _warn_unknown(table, _TABLE_KEYS["run"], str(toml_path), f"[[run]] #{index}")
+    key_path = f"{where}: "
+    if "response" in table:
+        return _parse_response_run(table, index, toml_path)
+    if "afm" in table:
+        return _parse_afm_run(table, index, toml_path, radius_m, viscosity, stiffness)
+    schedule = _schedule(table, key_path)
+    drive_path = _data_path(table, "drive", where, toml_path)
+    deviation = None
+    if drive_path is not None:
+        if schedule is not None or any(k in table for k in ("velocity_nm_per_s",
+                                                             "motor_stop_s", "duration_s")):
+            raise ExperimentError(f"{where}: drive (a measured motor trajectory) replaces "
+                                  "schedule, velocity_nm_per_s, motor_stop_s and duration_s: "
+                                  "give it alone")
+        schedule, deviation = _measured_drive(drive_path)
+    if schedule is None:
+        velocity = _number(table, "velocity_nm_per_s", key_path, required=True,
+                           positive=True) / 1e9
+        motor_stop = _number(table, "motor_stop_s", key_path, positive=True)
+        duration = _number(table, "duration_s", key_path, positive=True)
+    else:
+        velocity = max(abs(v) for _, v in schedule)
+        motor_stop = duration = None
+    gap_nm = _number(table, "initial_gap_nm", key_path, positive=True)
+    profiles_path = _data_path(table, "profiles", where, toml_path)
+    force_path = _data_path(table, "force", where, toml_path)
+    _warn_outside(gap_nm, 1.0, 1e6, f"{where}: initial_gap_nm",
+                  "is it in metres or micrometres instead of nanometres?")
+    end = duration if schedule is None else sum(d for d, _ in schedule)
+
+    t_s = r_m = h_m = _frozen(np.zeros(0))
+    force_t = force_n = _frozen(np.zeros(0))
+    if profiles_path is None and force_path is None:
+        _check_simulable(end, gap_nm, where)
+    if profiles_path is not None:
+        t_s, r_m, h_m = _read_profiles(profiles_path, radius_m)
+        _check_duration_covers(end, t_s, where, "profiles")
+    until, force_all_t, force_all_n = None, force_t, force_n
+    if force_path is not None:
+        force_all_t, force_all_n = _read_force(force_path)
+        _check_duration_covers(end, force_all_t, where, "force")
+        until, start = gap_cut(_number(table, "fit_until_gap_nm", f"{where}: ", positive=True), where, force_all_n, None)
+        force_t, force_n = _frozen(force_all_t[:start]), _frozen(force_all_n[:start])
+    elif "fit_until_gap_nm" in table:
+        raise ExperimentError(f"{where}: fit_until_gap_nm cuts a force curve, and this run "
+                              "has none (give force = \"...csv\", or remove the key)")
+    # Named after its data file ("run1.csv", or "run1.force.csv": run1).
+    name = (profiles_path.stem if profiles_path is not None
+            else force_path.stem.removesuffix(".force") if force_path is not None
+            else f"run{index}")
+
+    if gap_nm is not None:
+        gap_m, given = gap_nm / 1e9, True
+    elif profiles_path is not None:
+        gap_m, given = _estimated_gap(t_s, r_m, h_m, radius_m, profiles_path), False
+    else:
+        first_velocity = velocity if schedule is None else schedule[0][1]
+        gap_m = _gap_from_force(force_t, force_n, first_velocity, viscosity, radius_m,
+                                stiffness, force_path)
+        given = False
+
+    run = Run(
+        index=index,
+        name=name,
+        velocity_m_per_s=velocity,
+        t_s=t_s,
+        r_m=r_m,
+        h_m=h_m,
+        initial_gap_m=gap_m,
+        initial_gap_given=given,
+        motor_stop_s=motor_stop,
+        duration_s=duration,
+        profiles_path=profiles_path,
+        schedule=schedule,
+        force_t_s=force_t,
+        force_N=force_n,
+        force_path=force_path,
+        drive_path=drive_path,
+        drive_deviation_m=deviation,
+        force_until_gap_m=until,
+        force_all_t_s=force_all_t if until is not None else _frozen(np.zeros(0)),
+        force_all_N=force_all_n if until is not None else _frozen(np.zeros(0)),
+    )
+    if until is not None:
+        run = cut_force(run, rigid_start(run.force_all_t_s, run.segments, gap_m, viscosity,
+                                         radius_m, stiffness, until, force_t.size))
+    _warn_slow_drive(run, where)
+    if motor_stop is not None and motor_stop >= run.t_end_s:
+        _warn(
+            f"{where}: motor_stop_s = {motor_stop:g} is not before the end of the run "
+            f"({run.t_end_s:g} s), so the motor never stops within it"
+        )
+    return run
+
+
+def _parse_response_run(table: dict[str, Any], index: int, toml_path: Path) -> Run:
+    """A measured dynamic response (``response = "g.csv"``): G*(f, D) about held gaps,
+    fitted by ``ehdjax.response``. It has no drive and no time-domain data."""
+    where = f"{toml_path}: [[run]] #{index}"
+    clash = [k for k in table if k != "response"]
+    if clash:
+        raise ExperimentError(
+            f"{where}: a response run holds only response (G* about held gaps has no "
+            f"drive); remove {', '.join(clash)} or put them in a run of their own")
+    path = _data_path(table, "response", where, toml_path)
+    (f, d_nm, g_re, g_im), _ = _read_columns(path, RESPONSE_COLUMNS, _check_response_row)
+    empty = _frozen(np.zeros(0))
+    g = np.array(g_re + 1j * g_im)
+    g.setflags(write=False)
+    return Run(index=index, name=path.stem, velocity_m_per_s=0.0, t_s=empty, r_m=empty,
+               h_m=empty, initial_gap_m=float(np.max(d_nm)) / 1e9, initial_gap_given=True,
+               motor_stop_s=None, duration_s=None, profiles_path=None,
+               response_f_Hz=_frozen(f), response_D_m=_frozen(d_nm / 1e9), response_G=g,
+               response_path=path)
+
+
+def _measured_drive(path: Path) -> tuple[tuple[tuple[float, float], ...], float]:
+    """A ``t_s,travel_nm`` CSV as a schedule (``_trajectory.simplify``) and its largest
+    deviation from the record (m)."""
+    from .trajectory import simplify
+
+    (t, travel_nm), numbers = _read_columns(path, DRIVE_COLUMNS, _check_time)
+    _check_increasing(t, numbers, path, "a measured drive")
+    if t.size < 2:
+        raise ExperimentError(f"{path}: a measured drive needs at least two samples")
+    pairs, deviation = simplify(t, travel_nm * 1e-9)
+    return _as_schedule(pairs, path), deviation
+
+
+def _as_schedule(pairs, source) -> tuple[tuple[float, float], ...]:
+    if all(v == 0.0 for _, v in pairs):
+        raise ExperimentError(f"{source}: the recorded motor never moves")
+    return tuple((float(d), float(v)) for d, v in pairs)
+
+
+def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float,
+                   viscosity: float, stiffness: float | None) -> Run:
+    """A run read from an AFM instrument file (``ehdjax._afm``): its force is the data, its
+    recorded height the drive (reduced to a schedule). The force is fitted up to the first
+    sample above ``afm_max_force_N`` if given, and until the model's minimum gap falls to
+    ``fit_until_gap_nm`` (default without a force limit: the model's floor, 1 nm)."""
+    from .afm import AfmError, read_afm_curve
+    from .trajectory import simplify
+
+    where = f"{toml_path}: [[run]] #{index}"
+    clash = [k for k in ("velocity_nm_per_s", "motor_stop_s", "duration_s", "schedule",
+                         "drive", "force") if k in table]
+    if clash:
+        raise ExperimentError(f"{where}: afm gives the force and the drive; remove "
+                              f"{', '.join(clash)}")
+    path = _data_path(table, "afm", where, toml_path)
+    segment = table.get("afm_segment", "approach")
+    curve_index = table.get("afm_index")
+    try:
+        curve = read_afm_curve(path, segment, where=f"{where}: afm", index=curve_index)
+    except AfmError as err:
+        raise ExperimentError(str(err)) from None
+    limit = _number(table, "afm_max_force_N", f"{where}: ", positive=True)
+    offset = _number(table, "afm_force_offset_N", f"{where}: ") or 0.0
+    f = np.asarray(curve.force_N) - offset  # the baseline, as the user sets it
+    end = f.size
+    if limit is not None:
+        above = np.flatnonzero(f > limit)
+        end = int(above[0]) if above.size else f.size
+        if end < 8:
+            raise ExperimentError(f"{where}: afm_max_force_N = {limit:g} leaves {end} samples "
+                                  "before contact; a fit needs more (raise the limit)")
+    t0 = float(curve.t_s[0])
+    t = np.asarray(curve.t_s[:end]) - t0
+    height = curve.travel_measured_m if curve.travel_measured_m is not None else curve.travel_m
+    pairs, deviation = simplify(t, np.asarray(height[:end]))
+    schedule = _as_schedule(pairs, path)
+    # Without a force limit, the fit goes on until the model's own gap floor.
+    until, start = gap_cut(_number(table, "fit_until_gap_nm", f"{where}: ", positive=True), where, f[:end],
+                            None if limit is not None else MODEL_GAP_FLOOR_M)
+    force_t, force_n = _frozen(t[:start]), _frozen(f[:start])
+    gap_nm = _number(table, "initial_gap_nm", f"{where}: ", positive=True)
+    if gap_nm is not None:
+        gap_m, given = gap_nm / 1e9, True
+    else:
+        first = next((v for _, v in schedule if v != 0.0), 0.0)
+        gap_m, given = _gap_from_force(force_t, force_n, first, viscosity, radius_m,
+                                       stiffness, path), False
+    k_file = curve.spring_constant_N_per_m
+    if stiffness is not None and k_file is not None and not (
+            0.8 <= stiffness / k_file <= 1.25):
+        _warn(f"{where}: afm: the file's spring constant {k_file:.4g} N/m differs from "
+              f"[spring] stiffness_N_per_m = {stiffness:.4g}; the experiment file's is used")
+    run = Run(index=index, name=path.stem, velocity_m_per_s=max(abs(v) for _, v in schedule),
+              t_s=_frozen(np.zeros(0)), r_m=_frozen(np.zeros(0)), h_m=_frozen(np.zeros(0)),
+              initial_gap_m=gap_m, initial_gap_given=given, motor_stop_s=None,
+              duration_s=None, profiles_path=None, schedule=schedule, force_t_s=force_t,
+              force_N=force_n, force_path=path, drive_path=path, drive_deviation_m=deviation,
+              force_until_gap_m=until,
+              force_all_t_s=_frozen(t if until is not None else np.zeros(0)),
+              force_all_N=_frozen(f[:end] if until is not None else np.zeros(0)))
+    if until is not None:
+        run = cut_force(run, rigid_start(t, run.segments, gap_m, viscosity, radius_m,
+                                         stiffness, until, start))
+    return run
+
+
+def _schedule(table: Mapping[str, Any], where: str) -> tuple[tuple[float, float], ...] | None:
+    """``schedule = [[duration_s, velocity_nm_per_s], ...]`` in SI (s, m/s), or None."""
+    if "schedule" not in table:
+        return None
+    clash = [k for k in ("velocity_nm_per_s", "motor_stop_s", "duration_s") if k in table]
+    if clash:
+        raise ExperimentError(
+            f"{where}schedule replaces {', '.join(clash)}: give the schedule alone (its "
+            "segments set the velocities, the stops and the duration)")
+    value = table["schedule"]
+    form = ("a list of [duration_s, velocity_nm_per_s] pairs, e.g. "
+            "[[20.0, 137.0], [5.0, 0.0], [20.0, -137.0]]")
+    if not isinstance(value, list) or not value:
+        raise ExperimentError(f"{where}schedule must be {form}, got {_show(value)}")
+    segments = []
+    for i, pair in enumerate(value):
+        at = f"{where}schedule[{i}]"
+        if (not isinstance(pair, list) or len(pair) != 2
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in pair)):
+            raise ExperimentError(f"{at} must be a pair [duration_s, velocity_nm_per_s] of "
+                                  f"numbers, got {_show(pair)}; the schedule is {form}")
+        duration, velocity = (float(x) for x in pair)
+        if not (math.isfinite(duration) and math.isfinite(velocity)):
+            raise ExperimentError(f"{at} must hold finite numbers, got {pair!r}")
+        if duration <= 0.0:
+            raise ExperimentError(f"{at}: duration_s must be positive, got {pair[0]!r}")
+        segments.append((duration, velocity / 1e9))
+    if all(v == 0.0 for _, v in segments):
+        raise ExperimentError(f"{where}schedule only holds (every velocity is 0); give at "
+                              "least one moving segment")
+    return tuple(segments)
+
+
+def _warn_slow_drive(run: Run, where: str) -> None:
+    """A drive that moves the surfaces by less than a nanometre over the whole run is
+    almost certainly a velocity in the wrong unit (m/s or um/s written as nm/s)."""
+    durations, velocities = run.segments
+    ends = np.cumsum(durations)
+    moving = np.clip(run.t_end_s - (ends - durations), 0.0, durations)
+    travel_nm = float(np.sum(np.abs(velocities) * moving)) * 1e9
+    if travel_nm < 1.0:
+        key = ("schedule" if run.schedule is not None
+               else f"velocity_nm_per_s = {run.velocity_m_per_s * 1e9:g}")
+        _warn(f"{where}: {key} moves the surfaces by only {travel_nm:.3g} nm over the run "
+              f"({float(np.sum(moving)):g} s of motor travel); is it in m/s or um/s "
+              "instead of nm/s?")
+
+
+def _check_simulable(duration: float | None, gap_nm: float | None, where: str) -> None:
+    """A run without data is only simulated: it needs an end time and a start gap."""
+    if duration is None:
+        raise ExperimentError(
+            f"{where}: has neither data (profiles, force) nor duration_s; give a profiles "
+            "or force CSV to fit, or duration_s (or a schedule) to simulate"
+        )
+    if gap_nm is None:
+        raise ExperimentError(
+            f"{where}: has no profiles, so it needs initial_gap_nm (the starting gap)"
+        )
+
+
+def _data_path(table: Mapping[str, Any], key: str, where: str, toml_path: Path) -> Path | None:
+    """The run's ``key`` file (profiles, force), relative to the TOML file's folder; it
+    must exist."""
+    if key not in table:
+        return None
+    value = table[key]
+    if not isinstance(value, str) or not value.strip():
+        raise ExperimentError(
+            f"{where}: {key} must be a file name (a string), got {_show(value)}"
+        )
+    path = toml_path.parent / value
+    try:
+        found, is_file = path.exists(), path.is_file()
+    except OSError as exc:  # e.g. a folder on the way that may not be listed
+        raise ExperimentError(f"{where}: cannot reach {key} {value!r}: {exc}") from None
+    if not found:
+        raise ExperimentError(
+            f"{where}: {key} file {value!r} not found (looked for {path}; "
+            "the path is relative to the TOML file's folder)"
+        )
+    if not is_file:
+        raise ExperimentError(f"{where}: {key} {value!r} is not a file ({path})")
+    return path
+
+
+def _check_duration_covers(duration: float | None, t_s: np.ndarray, where: str,
+                           what: str) -> None:
+    """A duration that ends before the last measurement would silently drop points."""
+    if duration is not None and duration < float(np.max(t_s)):
+        raise ExperimentError(
+            f"{where}: the run ends at {duration:g} s (duration_s or the schedule), before "
+            f"the last measured time t_s = {float(np.max(t_s)):g} in its {what}; those "
+            "points would be ignored (lengthen the run or trim the CSV)"
+        )
+
+
+def _estimated_gap(
+    t_s: np.ndarray, r_m: np.ndarray, h_m: np.ndarray, radius_m: float, path: Path | None
+) -> float:
+    """The estimated rest gap (m); it must be positive to start a simulation from."""
+    gap = estimate_initial_gap(t_s, r_m, h_m, radius_m)
+    if not gap > 0.0:
+        raise ExperimentError(
+            f"{path}: the initial gap estimated from the earliest profile "
+            f"(t_s = {float(np.min(t_s)):g}) is {gap * 1e9:g} nm, not positive; check the "
+            "r_um units, or give initial_gap_nm in the [[run]] table"
+        )
+    return gap
+
+
+def _warn_duplicate_names(runs: Iterable[Run], where: str) -> None:
+    """Outputs are named after runs, so two runs with one name would clash."""
+    seen: dict[str, int] = {}
+    for run in runs:
+        if run.name in seen:
+            _warn(
+                f"{where}: [[run]] #{seen[run.name]} and #{run.index} have the same name "
+                f"{run.name!r} (the same profiles file twice?)"
+            )
+        else:
+            seen[run.name] = run.index
+
+
+# --------------------------------------------------------------------------- CSV
+
+
+# --------------------------------------------------------------------------- public helpers
+
+
+def _gap_from_force(t_s, f_n, velocity, viscosity, radius_m, stiffness, path) -> float:
+    """``gap_from_force``, its refusal naming the file and what to do."""
+    try:
+        return gap_from_force(t_s, f_n, velocity, viscosity, radius_m, stiffness)
+    except ValueError as err:
+        raise ExperimentError(f"{path}: {err}; give initial_gap_nm in the [[run]] table") from None

@@ -1,0 +1,36 @@
+"""Predicting measured points: the solver's h(r, t) at each measured (t, r).
+
+The gap is ``h = x0(t) + r^2/(2R) + w(r, t)``: the parabola is exact, so only the film
+deflection w, which varies on the scale of the pressure footprint, is interpolated
+(linearly in r between grid nodes). Save times are the distinct measured times, so no
+interpolation in time is needed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def save_times_for(t_s: np.ndarray):
+    """Distinct measured times (sorted) and, per point, the index of its time."""
+    times, index = np.unique(np.asarray(t_s, dtype=np.float64), return_inverse=True)
+    return times, index
+
+
+def gap_at_points(sol, radius, time_index, r_points, xp=None):
+    """Model gap at measured points, shape (P,), in m.
+
+    Args:
+        sol: a ``Solution`` saved at the distinct measured times.
+        radius: sphere radius R in m (traced or float).
+        time_index: (P,) integer index into ``sol.ts`` of each point's time.
+        r_points: (P,) radial positions in m (within the grid's r_max).
+        xp: the array module: ``jax.numpy`` (the default, traced) or numpy (host).
+    """
+    if xp is None:
+        import jax.numpy as xp
+    r_nodes = sol.r
+    j = xp.clip(xp.searchsorted(r_nodes, r_points, side="right") - 1, 0, r_nodes.shape[0] - 2)
+    lam = (r_points - r_nodes[j]) / (r_nodes[j + 1] - r_nodes[j])
+    w = (1.0 - lam) * sol.w[time_index, j] + lam * sol.w[time_index, j + 1]
+    return sol.x0[time_index] + r_points**2 / (2.0 * radius) + w

@@ -1,0 +1,62 @@
+"""The internal surface that sibling packages (``fitting``) build on, beside the public API.
+
+As ``optimistix.internal`` is for diffrax: names that are not for end users but that a
+package built on ehdjax needs (the experiment reader's data model, the one builder from
+an experiment to parameter rows and scenes, the programs that solve many runs at once,
+the compiled-program cache, the commands' shared pieces). ``fitting`` imports
+``ehdjax`` and this module only, never a private module. Names load on first use, so
+that importing this starts neither JAX nor equinox.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+# name -> the private module that defines it
+_EXPORTS = {
+    # experiments as files record them (numpy only)
+    "Experiment": "_experiment.model", "ExperimentError": "_experiment.model",
+    "Run": "_experiment.model", "MODEL_GAP_FLOOR_M": "_experiment.model",
+    "load_experiment": "_experiment.load", "write_profiles_csv": "_experiment.columns",
+    "cut_force": "_experiment.force_cut",
+    "experiment_grid": "_experiment.layout", "run_sampling": "_experiment.layout",
+    "RunSampling": "_experiment.layout",
+    "film_spec": "_experiment.scenes", "run_row": "_experiment.scenes",
+    "solid_for": "_experiment.scenes", "scene_for": "_experiment.scenes",
+    "contact_for": "_experiment.scenes",
+    # the one builder, and closed forms
+    "FilmSpec": "_physics.parameters", "film": "_physics.parameters",
+    "run_parameters": "_physics.parameters", "scene_of": "_physics.parameters",
+    "gap_at_points": "_physics.sampling", "motor_travel": "_physics.reynolds",
+    "rigid_gap": "_physics.reynolds", "estimate_initial_gap": "_physics.estimates",
+    # many runs in one program, and the compiled-program cache
+    "simulate_runs": "_numerics.batch", "bucket_length": "_numerics.batch",
+    "pad_times": "_numerics.batch", "pad_segments": "_numerics.batch",
+    "segment_length": "_numerics.batch",
+    "default_response_grid": "_numerics.response",
+    "checks_without_callbacks": "_numerics.callbacks",
+    "program": "_numerics.programs", "exported_lower": "_numerics.programs",
+    "cancel_pending": "_numerics.programs",
+    "can_build_in_background": "_numerics.programs",
+    # the commands' shared pieces
+    "cache_dir": "_commands.environment", "UsageError": "_commands.args",
+    "positive_number": "_commands.args", "OutputExistsError": "_commands.output",
+    "atomic_output": "_commands.output", "check_output_folder": "_commands.output",
+    "exit_code": "_commands.output", "progress": "_commands.output",
+    "figure": "_commands.plotting",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'ehdjax.internal' has no attribute {name!r}")
+    # Not cached here: the defining module stays the one place a name is looked up
+    # (what a test patches there is what every caller sees).
+    return getattr(importlib.import_module(f"ehdjax.{module}"), name)
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
