@@ -47,7 +47,7 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
     """profiles.png and residuals.png (runs with profiles), force.png (runs with force:
     F(t), and F against the central gap, each beside Reynolds' rigid sphere),
     central_gap.png (with rigid Reynolds), loss.png. ``predictions``: {run name:
-    ``fitting._fit.RunPrediction``} (``result.prediction``)."""
+    ``fitting._result.RunPrediction``} (``result.prediction``)."""
     runs = {run.name: run for run in experiment.runs}
     profiled = [name for name in predictions if runs[name].has_profiles]
     forced = [name for name in predictions if runs[name].has_force]

@@ -84,7 +84,7 @@ def main(argv=None) -> int:
 
 
 def _settings(args):
-    from ._fit import FitSettings
+    from ._settings import FitSettings
 
     if args.elastic and (args.fix_solid_viscosity or args.solid_viscosity_start_Pa_s):
         raise UsageError("--elastic has no solid viscosity to fix or start")
@@ -139,7 +139,8 @@ def _run(args) -> int:
                              "to fit (give profiles = \"...csv\" or force = \"...csv\", "
                              "or remove the run)")
 
-    from ._fit import fit, fitted_experiment
+    from ._fit import fit
+    from ._force_cuts import fitted_experiment
 
     say = (lambda text: None) if args.quiet else (
         lambda text: print(text, file=sys.stderr, flush=True))

@@ -1,0 +1,226 @@
+"""What a fit's numbers are worth: noise and misfit, the likelihood-ratio test between the
+models, error bars and bounds, and the summary they make."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from . import _data
+from . import _uncertainty as unc
+from ._context import _Context
+from ._optimizer import Minimum, gauss_newton_step, standard_errors, with_offset
+from ._result import FitResult, ModelFit
+from ._settings import _IDENTIFIABLE_REL_ERR, _LR_LEVEL
+
+
+def _sigma2(ctx: _Context, mf_min: Minimum) -> float:
+    """The reference type's noise^2 in residual units: given, or from the residuals."""
+    given = ctx.data.given_sigma()
+    if given is not None:
+        return given**2
+    return mf_min.loss / max(1, ctx.n_points - mf_min.theta.size)
+
+
+def _rms(ctx: _Context, mf: ModelFit) -> float:
+    """Residual rms over every point, in residual units (nm for profiles)."""
+    return math.sqrt(mf.loss / ctx.n_points)
+
+
+def _misfit(ctx: _Context, mf: ModelFit, need_estimate=True) -> bool:
+    """Residuals of some data type far above its noise estimated without the model
+    (``_data.misfit``); without any such estimate, ``not need_estimate``."""
+    if all(t.noise_model_free is None for t in ctx.data.types):
+        return not need_estimate
+    summary = _data.summaries(ctx.data, mf.minimum.residuals, ctx.batch, ctx.n_response,
+                              1.0)
+    return any(entry["misfit"] for entry in summary.values())
+
+
+def _likelihood_ratio(fits: dict, ctx: _Context) -> dict:
+    if "elastic" not in fits or "kelvin-voigt" not in fits:
+        return {}
+    el, kv = fits["elastic"], fits["kelvin-voigt"]
+    if not kv.layout.fit_tau:
+        return {}
+    sigma2 = _sigma2(ctx, kv.minimum)
+    stat, p = unc.likelihood_ratio(el.loss, kv.loss, sigma2)
+    return {"statistic": stat, "p_value": p, "level": _LR_LEVEL,
+            "viscous_supported": bool(p < _LR_LEVEL),
+            "null_distribution": "0.5 chi2_0 + 0.5 chi2_1 (tau = 0 on the boundary)"}
+
+
+def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
+    s = ctx.settings
+    mf = fits[headline]
+    m = mf.minimum
+    layout, fixed = mf.layout, mf.fixed
+    keep = ctx.point_mask > 0
+    j = m.jacobian[keep]
+    sigma2 = _sigma2(ctx, m)
+    _, free = gauss_newton_step(m.jacobian, m.residuals, mf.lower, mf.upper, m.theta)
+    cov = np.zeros((m.theta.size, m.theta.size))
+    if np.any(free):
+        try:
+            cov[np.ix_(free, free)] = sigma2 * np.linalg.inv(j[:, free].T @ j[:, free])
+        except np.linalg.LinAlgError:
+            cov[np.ix_(free, free)] = np.inf
+    se = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    log_e, tau, offsets = layout.unpack(m.theta, fixed, len(ctx.runs))
+    e, tau = math.exp(float(log_e)), float(tau)
+    ie, it = layout.index("log_E"), layout.index("tau_s")
+    var_le = cov[ie, ie] if ie is not None else 0.0
+    e_se = e * math.sqrt(var_le)
+    eta = tau * e if layout.viscoelastic else 0.0
+    eta_se = 0.0
+    if it is not None:  # eta = tau E: the delta method with the tau-log E covariance
+        c_te = cov[it, ie] if ie is not None else 0.0
+        eta_se = math.sqrt(max(0.0, e**2 * cov[it, it] + eta**2 * var_le + 2 * e * eta * c_te))
+    names = layout.names([r.name for r in ctx.runs])
+    ident = {}
+    warnings_ = []
+    if ie is not None and not (math.isfinite(e_se) and e_se < _IDENTIFIABLE_REL_ERR * e):
+        bound = unc.profile_bound(_corrected(mf), m.theta, m.loss,
+                                  unc.CHI2_ONE_SIDED_95 * sigma2, ie, -1.0, math.log(2.0),
+                                  mf.lower, mf.upper)
+        ident["E"] = {"identifiable": False, "lower_bound_95_Pa": math.exp(bound),
+                      "note": "the profiles hardly change with E: the data support only a "
+                              "lower bound"}
+        warnings_.append(f"E is not identifiable from these data: 95 % lower bound "
+                         f"{math.exp(bound):.3g} Pa")
+    elif ie is not None:
+        ident["E"] = {"identifiable": True}
+    upper_eta = _viscosity_upper_bound(ctx, fits, headline, sigma2)
+    if upper_eta is not None:
+        ident["eta_s"] = {"identifiable": False, "upper_bound_95_Pa_s": upper_eta,
+                          "note": "no viscous signature the data support: only an upper "
+                                  "bound"}
+    elif it is not None:
+        ident["eta_s"] = {"identifiable": bool(eta_se < _IDENTIFIABLE_REL_ERR * max(eta, 1e-300))}
+
+    h00, h00_se = {}, {}
+    free_cols = dict(zip(layout.free_gap_runs, range(layout.n_material, layout.size)))
+    for i, run in enumerate(ctx.runs):
+        h00[run.name] = run.initial_gap_m * 1e9 + float(offsets[i])
+        h00_se[run.name] = float(se[free_cols[i]]) if i in free_cols else 0.0
+
+    data = _data.summaries(ctx.data, m.residuals, ctx.batch, ctx.n_response, sigma2)
+    misfit = any(entry["misfit"] for entry in data.values())
+    chi2 = _data.chi2_per_point(ctx.data, m.residuals, ctx.batch, ctx.n_response)
+    for t in ctx.data.types:
+        entry, u = data[t.name], t.unit
+        if entry["misfit"]:
+            rms, free_noise = entry[f"residual_rms_{u}"], entry[f"noise_model_free_{u}"]
+            shown = u.replace("_per_", "/")
+            warnings_.insert(0, f"MISFIT: {t.name} residual rms {rms:.3g} {shown} is "
+                                f"{rms / free_noise:.2g} x the noise {free_noise:.3g} {shown} "
+                                "estimated without the model: a local minimum or a model "
+                                "that does not describe these data")
+        if t.noise_model_free is None:
+            where = {"profiles": "profile", "force": "force curve",
+                     "response": "frequency"}[t.name]
+            warnings_.append(f"too few points per {where} (< 7) to estimate the {t.name}' "
+                             "noise without the model: a misfit cannot be detected")
+    profiles = data.get("profiles", {})
+    if mf.numerical_passed is False:
+        warnings_.append("the numerical error could not be brought below "
+                         f"{s.numerical_tolerance:g} standard errors within "
+                         f"max_grid_n = {s.max_grid_n}: see numerical_error")
+    converged = all(f.minimum.converged for f in fits.values())
+    reason = m.reason
+    for name, other in fits.items():
+        if not other.minimum.converged and name != headline:
+            reason = f"{name} fit: {other.minimum.reason}"
+    return FitResult(
+        model=headline,
+        young_modulus_Pa=e, young_modulus_stderr_Pa=e_se,
+        solid_viscosity_Pa_s=eta, solid_viscosity_stderr_Pa_s=eta_se,
+        solid_viscosity_upper_95_Pa_s=upper_eta,
+        initial_gap_nm=h00, initial_gap_stderr_nm=h00_se,
+        parameter_names=names,
+        correlation=np.where(np.isfinite(corr), corr, np.nan).tolist(),
+        noise_nm=profiles.get("noise_nm"), noise_model_free_nm=profiles.get(
+            "noise_model_free_nm"), residual_rms_nm=profiles.get("residual_rms_nm"),
+        chi2_per_dof=chi2, misfit=misfit,
+        fits={name: _fit_summary(ctx, f) for name, f in fits.items()},
+        likelihood_ratio=lr,
+        grid_n=mf.grid_n,
+        numerical_shift=_physical(mf, mf.numerical_shift, ctx),
+        numerical_error=_physical(mf, mf.numerical_error, ctx),
+        numerical_check_passed=mf.numerical_passed,
+        n_points=ctx.n_points, n_parameters=int(m.theta.size),
+        iterations=sum(f.iterations for f in fits.values()),
+        converged=converged, reason=reason, valid=converged and not misfit,
+        warnings=warnings_, identifiability=ident,
+        loss_history=[float(x) for x in m.history], wall_time_s=0.0, timing_s={},
+        settings=dataclasses.asdict(s), data=data,
+    )
+
+
+def _corrected(mf: ModelFit):
+    """The fit's Jacobian evaluator, with its defect correction (if any) added to the
+    residuals: the function whose minimum the fit reports."""
+    if mf.correction is None:
+        return mf.model.jacobian
+    return with_offset(mf.model.jacobian, mf.correction[0])
+
+
+def _viscosity_upper_bound(ctx: _Context, fits: dict, headline: str, sigma2: float):
+    """eta_s's 95 % upper bound (Pa s) when the headline is the elastic film, or a
+    Kelvin-Voigt film whose tau sits on 0: the profile likelihood of the Kelvin-Voigt fit
+    in tau, from its optimum upward."""
+    if "kelvin-voigt" not in fits:
+        return None
+    kv = fits["kelvin-voigt"]
+    it = kv.layout.index("tau_s")
+    if it is None:
+        return None
+    m = kv.minimum
+    if headline != "elastic" and m.theta[it] > 0:  # a supported tau has its error bar
+        return None
+    evaluate = _corrected(kv)
+    _, free = gauss_newton_step(m.jacobian, m.residuals, kv.lower, kv.upper, m.theta)
+    free_all = np.ones_like(free)
+    se_tau = standard_errors(m.jacobian, sigma2, free_all)[it]
+    first = max(1.64 * se_tau, 1e-3 * ctx.t_scale) if math.isfinite(se_tau) else ctx.t_scale
+    tau_u = unc.profile_bound(evaluate, m.theta, m.loss, unc.CHI2_ONE_SIDED_95 * sigma2, it,
+                              +1.0, first, kv.lower, kv.upper)
+    log_e, _, _ = kv.layout.unpack(m.theta, kv.fixed, kv.layout.n_runs)
+    return float(tau_u * math.exp(float(log_e)))
+
+
+def _fit_summary(ctx: _Context, mf: ModelFit) -> dict:
+    m = mf.minimum
+    log_e, tau, _ = mf.layout.unpack(m.theta, mf.fixed, mf.layout.n_runs)
+    e = math.exp(float(log_e))
+    # In residual units: nm (profiles; other types weighed in nm of profile noise), or
+    # pN for force alone.
+    unit = ctx.data.unit
+    out = {"E_Pa": e, f"chi2_{unit}2": mf.loss, f"residual_rms_{unit}": _rms(ctx, mf),
+           "numerical_check_passed": mf.numerical_passed,
+           "chi2_from_other_models_correction": mf.estimated_loss is not None,
+           "iterations": mf.iterations, "converged": m.converged, "grid_n": mf.grid_n}
+    if mf.layout.viscoelastic:
+        out["eta_s_Pa_s"] = float(tau) * e
+        out["tau_s"] = float(tau)
+    return out
+
+
+def _physical(mf: ModelFit, delta, ctx: _Context) -> dict:
+    """A theta-space vector (shift or error) in the parameters' own units."""
+    layout = mf.layout
+    log_e, tau, _ = layout.unpack(mf.minimum.theta, mf.fixed, layout.n_runs)
+    e, tau = math.exp(float(log_e)), float(tau)
+    ie, it = layout.index("log_E"), layout.index("tau_s")
+    d_le = float(delta[ie]) if ie is not None else 0.0
+    out = {"E_Pa": e * d_le}
+    if layout.viscoelastic:
+        d_tau = float(delta[it]) if it is not None else 0.0
+        out["eta_s_Pa_s"] = e * d_tau + tau * e * d_le
+    for col, i in enumerate(layout.free_gap_runs):
+        out[f"h00_nm[{ctx.runs[i].name}]"] = float(delta[layout.n_material + col])
+    return out
