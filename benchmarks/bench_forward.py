@@ -37,18 +37,14 @@ import sys
 import time
 import warnings
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._commands.environment
-
 _HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(_HERE))
 sys.path.insert(0, _HERE)
+import _common  # noqa: E402
+
+_common.prepare()  # before JAX starts: threads, float64, Agg, this checkout first
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
 
 import baseline_scipy  # noqa: E402
 import ehdjax  # noqa: E402
@@ -248,15 +244,10 @@ def plot(rows, path):
                     label="ehdjax SolverOptions() default")
     ax.axhline(TARGET_NM, color="gray", ls="--", label=f"target {TARGET_NM} nm")
     ax.set_xscale("log")
-    ax.set_yscale("log")
     ax.set_xlabel("run time per solve (s, median; compile excluded)")
     ax.set_ylabel("max_t |h(0,t) - h_ref(0,t)| (nm)")
     ax.set_title(f"Paper scene, N = {N_NODES}, 0-{T_END_S:g} s: error vs run time")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _common.save_log_plot(fig, ax, path, dpi=130, legend_size=7)
 
 
 def main(argv=None):

@@ -69,7 +69,7 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 import ehdjax  # noqa: E402
-from ehdjax._numerics.integrate import ValidityWarning  # noqa: E402
+from ehdjax import ValidityWarning  # noqa: E402
 from ehdjax._numerics.sweep import deal_lanes, sweep, sweep_grid  # noqa: E402
 
 # The fast lanes exceed the small-strain bound (that is physics, not the benchmark's

@@ -29,8 +29,10 @@ import numpy as np  # noqa: E402
 
 import ehdjax as ej  # noqa: E402
 import fitting  # noqa: E402
-from ehdjax._experiment.load import write_profiles_csv  # noqa: E402
-from ehdjax._commands.scenes import grid_for, sampling_for, scene_for, solid_for  # noqa: E402
+from ehdjax._experiment.columns import write_profiles_csv  # noqa: E402
+from ehdjax._experiment.layout import experiment_grid as grid_for  # noqa: E402
+from ehdjax._experiment.layout import run_sampling as sampling_for  # noqa: E402
+from ehdjax._experiment.scenes import scene_for  # noqa: E402
 from ehdjax._physics.sampling import gap_at_points  # noqa: E402
 
 TRUE_E, THICKNESS_UM, GRID_N = 1.08e6, 330.0, 121
@@ -62,10 +64,9 @@ def main() -> int:
                                h00 * 1e-9 + rr.ravel() ** 2 / 0.035)
         layer_exp = fitting.load_experiment(write_experiment(folder, True))
         grid = grid_for(layer_exp, n=GRID_N)
-        solid = solid_for(layer_exp, TRUE_E)
         for run in layer_exp.runs:
             s = sampling_for(run, 1.0)
-            sol = ej.simulate(scene_for(layer_exp, run, solid), s.times, grid,
+            sol = ej.simulate(scene_for(layer_exp, run, TRUE_E), s.times, grid,
                               ej.SolverOptions(rtol=1e-9, atol=1e-9))
             assert sol.finished, sol.message
             h = np.asarray(gap_at_points(sol, 0.0175, s.time_index, s.r_m))

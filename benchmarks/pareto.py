@@ -40,19 +40,15 @@ import sys
 import time
 import warnings
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._commands.environment
-
 _HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(_HERE))
 sys.path.insert(0, _HERE)
+import _common  # noqa: E402
+
+_common.prepare()  # before JAX starts: threads, float64, Agg, this checkout first
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
 
 import baseline_scipy  # noqa: E402
 import ehdjax  # noqa: E402
@@ -269,15 +265,10 @@ def plot(result, path):
             ax.annotate(f"{r['rtol']:.0e}", (xi, yi), fontsize=7, xytext=(3, 3),
                         textcoords="offset points")
     ax.axvline(3.0, color="gray", ls="--", lw=1, label="target 3x")
-    ax.set_yscale("log")
     ax.set_xlabel("gradient time / forward time (same tolerance)")
     ax.set_ylabel("relative gradient error")
     ax.set_title(f"d loss / d(log E, log eta_s), Kelvin-Voigt, N = {g['n']}")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _common.save_log_plot(fig, ax, path, dpi=120, legend_size=8)
 
 
 def main(argv=None):

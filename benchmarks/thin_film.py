@@ -28,25 +28,18 @@ import platform
 import sys
 import time
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import _common  # noqa: E402  (beside this script)
 
-os.environ.setdefault("PJRT_NPROC", "1")  # one XLA CPU thread: see ehdjax._commands.environment
+_common.prepare()  # before JAX starts: threads, float64, Agg, this checkout first
 
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
-
-import matplotlib  # noqa: E402
-
-matplotlib.use("Agg")
+import jax  # noqa: E402, F401
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-
 import ehdjax  # noqa: E402
 from ehdjax._physics import observables as ob  # noqa: E402
-from ehdjax._physics.layer import BondedLayer, layer_correction_matrix, layer_grid  # noqa: E402
+from ehdjax._physics.grid import layer_grid  # noqa: E402
+from ehdjax._physics.layer import BondedLayer, layer_correction_matrix  # noqa: E402
 
 ETA = 0.2
 STIFFNESS = 165.3

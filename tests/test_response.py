@@ -18,6 +18,7 @@ import pytest
 from scipy import integrate, optimize, special
 
 import ehdjax as ej
+from ehdjax._numerics import linearised as L
 from ehdjax._numerics import response as R
 from ehdjax._commands import response as response_cli
 from ehdjax._physics.layer import layer_transfer
@@ -229,8 +230,8 @@ def test_rigid_wall_gains_the_drainage_stiffness_exactly():
     a = jnp.asarray(R.force_weights(GRID))
 
     def base_force(d):
-        _, p0, _ = R.base_state(sc, GRID, d, velocity)
-        s = R._base_scales(sc, d)
+        _, p0, _ = L.base_state(sc, GRID, d, velocity)
+        s = L._base_scales(sc, d)
         return jnp.dot(a, p0) * s.force
 
     for d, dgi in zip(gaps, dg):
@@ -319,7 +320,7 @@ def test_approach_matches_the_time_domain_with_the_drift_of_its_base():
     d_m = np.polyval(np.polyfit(ts - ts.mean(), runs[1][1], 2), 0.0)
     held = g_at(ej.HalfSpace(E, NU), [d_m], GRID, method="solve")[0, 0]
     model = approach_G(ej.HalfSpace(E, NU), [d_m], velocity)[0, 0]
-    frozen = complex(R._approach_points(scene(ej.HalfSpace(E, NU)), jnp.asarray([OMEGA]),
+    frozen = complex(L._approach_points(scene(ej.HalfSpace(E, NU)), jnp.asarray([OMEGA]),
                                         jnp.asarray([0]), jnp.asarray([d_m]), velocity,
                                         GRID, drift=False)[0])
     correction = model - held

@@ -29,10 +29,6 @@ from .._physics.scales import Groups, Scales
 from .._physics.scene import Scene, SceneError
 from .._physics.motion import MotorTravel, Oscillation, ScheduleTravel, Spring
 from .linalg import LUFactors
-from .status import STATUS_MESSAGES as STATUS_MESSAGES
-from .status import status_message as status_message
-from .._physics.validity import MAX_STRAIN as MAX_STRAIN
-from .._physics.validity import ValidityWarning as ValidityWarning
 from .._physics.validity import warn_if_strained
 
 @dataclasses.dataclass(frozen=True)

@@ -49,7 +49,8 @@ import numpy as np
 from .._physics.precision import require_x64
 from .._physics.grid import RadialGrid, covering_grid
 from .callbacks import checks_without_callbacks
-from .integrate import STATUS_MESSAGES, Solution, SolverOptions, _check_times, _simulate
+from .integrate import Solution, SolverOptions, _check_times, _simulate
+from .status import STATUS_MESSAGES
 from .._physics.scene import Scene, SceneError
 
 __all__ = ["SweepResult", "sweep", "sweep_grid", "resolve_field", "SWEEP_MODES"]
