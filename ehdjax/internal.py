@@ -10,7 +10,7 @@ that importing this starts neither JAX nor equinox.
 
 from __future__ import annotations
 
-import importlib
+from ._lazy import lazy_names
 
 # name -> the private module that defines it
 _EXPORTS = {
@@ -49,14 +49,5 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'ehdjax.internal' has no attribute {name!r}")
-    # Not cached here: the defining module stays the one place a name is looked up
-    # (what a test patches there is what every caller sees).
-    return getattr(importlib.import_module(f"ehdjax.{module}"), name)
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+# Not cached: the defining module stays the one place a name is looked up.
+__getattr__, __dir__ = lazy_names(__name__, _EXPORTS, cache=False)
