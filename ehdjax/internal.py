@@ -39,7 +39,8 @@ _EXPORTS = {
     "cancel_pending": "_numerics.programs",
     "can_build_in_background": "_numerics.programs",
     # the commands' shared pieces
-    "cache_dir": "_commands.environment", "UsageError": "_commands.args",
+    "cache_dir": "_commands.environment", "raise_if_interrupted": "_commands.environment",
+    "UsageError": "_commands.args",
     "positive_number": "_commands.args", "OutputExistsError": "_commands.output",
     "atomic_output": "_commands.output", "check_output_folder": "_commands.output",
     "exit_code": "_commands.output", "progress": "_commands.output",

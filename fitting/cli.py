@@ -142,8 +142,10 @@ def _run(args) -> int:
     from ._fit import fit
     from ._force_cuts import fitted_experiment
 
-    say = (lambda text: None) if args.quiet else (
-        lambda text: print(text, file=sys.stderr, flush=True))
+    from ehdjax.internal import progress
+
+    def say(text: str) -> None:  # also where a swallowed Ctrl-C is raised again
+        progress(args, text)
     counts = [f"{sum(r.t_s.size for r in experiment.runs)} profile points"]
     if any(r.has_force for r in experiment.runs):
         counts.append(f"{sum(r.force_N.size for r in experiment.runs)} force points")

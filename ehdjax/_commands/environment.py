@@ -8,7 +8,9 @@ module and set the environment (``configure_for_cli``) before JAX and equinox st
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 import warnings
 
 
@@ -45,6 +47,7 @@ def configure_for_cli(prog: str = "ehdjax") -> None:
     ``backend_compile_and_load``), so it is not taken until that is understood.
     """
     install_one_line_warnings(prog)
+    remember_interrupts()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     os.environ.setdefault("PJRT_NPROC", "1")
     os.environ.setdefault("EQX_ON_ERROR", "nan")
@@ -102,3 +105,33 @@ def use_every_cpu_core() -> None:
     if "xla_force_host_platform_device_count" not in flags:
         cores = os.cpu_count() or 1
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
+
+
+_INTERRUPTED = threading.Event()
+
+
+def _on_interrupt(signum, frame):
+    _INTERRUPTED.set()
+    raise KeyboardInterrupt
+
+
+def remember_interrupts() -> None:
+    """Ctrl-C raises ``KeyboardInterrupt`` as usual, and is remembered.
+
+    Python drops an exception raised inside a garbage-collection callback ("Exception
+    ignored in: <function _xla_gc_callback ...>"; JAX registers one), so a Ctrl-C that
+    lands there was lost and the command ran on to the end (seen once in a full test run).
+    Remembered, it is raised again at the next safe point (``raise_if_interrupted``:
+    each progress line, and before a result folder is put in place). Only where SIGINT
+    has Python's default handler (a shell's background job ignores it: left so), and
+    only from the main thread, where handlers are installed.
+    """
+    if (threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+        signal.signal(signal.SIGINT, _on_interrupt)
+
+
+def raise_if_interrupted() -> None:
+    """Raise ``KeyboardInterrupt`` if Ctrl-C came and was swallowed on its way."""
+    if _INTERRUPTED.is_set():
+        raise KeyboardInterrupt

@@ -18,6 +18,8 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
+from .environment import raise_if_interrupted
+
 
 class OutputExistsError(Exception):
     """The output folder exists and replacing it was not asked for."""
@@ -55,6 +57,7 @@ def atomic_output(out: Path, force: bool) -> Iterator[Path]:
     try:
         yield tmp
         _flush_folder(tmp)
+        raise_if_interrupted()  # a Ctrl-C on its way must not put a result in place
         if out.exists():
             if _exchange(tmp, out):  # tmp now holds the old results
                 shutil.rmtree(tmp, ignore_errors=True)
@@ -100,7 +103,9 @@ def _flush_folder(folder: Path) -> None:
 
 
 def progress(args, text: str) -> None:
-    """Progress: stderr, silenced by ``--quiet`` (stdout carries only the result summary)."""
+    """Progress: stderr, silenced by ``--quiet`` (stdout carries only the result summary);
+    also where a swallowed Ctrl-C is raised again (``raise_if_interrupted``)."""
+    raise_if_interrupted()
     if not args.quiet:
         print(text, file=sys.stderr, flush=True)
 
