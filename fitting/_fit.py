@@ -31,8 +31,8 @@ from typing import Callable
 import numpy as np
 
 from ehdjax import require_x64
-from ehdjax.internal import Experiment, ExperimentError
 from ehdjax.internal import cancel_pending
+from ehdjax.internal import Experiment, ExperimentError
 
 from ._checked import (_SCAN_LOG_E, _check_models, _extend_with_tau, _fit_checked,
                        _fit_viscous, _scan_model, _scan_young_modulus, _settle_elastic,

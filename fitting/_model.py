@@ -38,6 +38,7 @@ from ehdjax.internal import run_sampling as sampling_for
 
 from ._parameters import Layout
 
+
 def wider(grid):
     """The grid continued outward to twice its r_max: the same nodes, then more cells of
     the same geometric growth, so only the domain changes, not the spacing."""

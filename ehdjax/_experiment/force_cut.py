@@ -10,6 +10,7 @@ model reaches it (``fitting``, with ``cut_force``).
 from __future__ import annotations
 
 from dataclasses import replace
+
 import numpy as np
 
 from .._physics.reynolds import rigid_gap

@@ -11,8 +11,8 @@ import dataclasses
 
 import numpy as np
 
-from .load import Experiment, Run
 from .._physics.grid import RadialGrid, covering_grid
+from .load import Experiment, Run
 
 # Runs without profiles are saved at this many times and radii.
 DEFAULT_SAVE_COUNT = 121

@@ -20,7 +20,6 @@ result.
 
 from __future__ import annotations
 
-
 import hashlib
 import os
 from pathlib import Path

@@ -9,7 +9,6 @@ explicit status.
 
 from __future__ import annotations
 
-
 import dataclasses
 import functools
 
@@ -20,16 +19,17 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from .._physics.precision import require_x64
 from .._physics.grid import RadialGrid, make_grid
-from .callbacks import checks_without_callbacks
-from .rosenbrock import Rodas5P
-from .solution import Solution as Solution
+from .._physics.motion import MotorTravel, Oscillation, ScheduleTravel, Spring
+from .._physics.precision import require_x64
 from .._physics.scales import Groups, Scales
 from .._physics.scene import Scene, SceneError
-from .._physics.motion import MotorTravel, Oscillation, ScheduleTravel, Spring
-from .linalg import LUFactors
 from .._physics.validity import warn_if_strained
+from .callbacks import checks_without_callbacks
+from .linalg import LUFactors
+from .rosenbrock import Rodas5P
+from .solution import Solution as Solution
+
 
 @dataclasses.dataclass(frozen=True)
 class SolverOptions:

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-
 import os
 from typing import Sequence
 
@@ -46,12 +45,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._physics.precision import require_x64
 from .._physics.grid import RadialGrid, covering_grid
+from .._physics.precision import require_x64
+from .._physics.scene import Scene, SceneError
 from .callbacks import checks_without_callbacks
 from .integrate import Solution, SolverOptions, _check_times, _simulate
 from .status import STATUS_MESSAGES
-from .._physics.scene import Scene, SceneError
 
 __all__ = ["SweepResult", "sweep", "sweep_grid", "resolve_field", "SWEEP_MODES"]
 

@@ -70,13 +70,12 @@ from __future__ import annotations
 
 import functools
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .grid import RadialGrid
 from .films import AbstractElastic, half_space_factor
+from .grid import RadialGrid
 from .kernel import graded_rule
 
 S_CUT = 40.0  # g(s) = -1/s for s >= S_CUT, to |s g_layer(s)| < 3e-13 (nu in [0, 0.5])

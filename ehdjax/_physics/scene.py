@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .checks import SceneError as SceneError
 from .checks import as_parameter
+from .checks import SceneError as SceneError
 from .films import AbstractSolid
 
 
