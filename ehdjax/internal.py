@@ -16,19 +16,16 @@ from ._lazy import lazy_names
 _EXPORTS = {
     # experiments as files record them (numpy only)
     "Experiment": "_experiment.model", "ExperimentError": "_experiment.model",
-    "Run": "_experiment.model", "MODEL_GAP_FLOOR_M": "_experiment.model",
-    "load_experiment": "_experiment.load", "write_profiles_csv": "_experiment.columns",
+    "MODEL_GAP_FLOOR_M": "_experiment.model",
+    "load_experiment": "_experiment.load",
     "cut_force": "_experiment.force_cut",
     "experiment_grid": "_experiment.layout", "run_sampling": "_experiment.layout",
-    "RunSampling": "_experiment.layout",
     "film_spec": "_experiment.scenes", "run_row": "_experiment.scenes",
-    "solid_for": "_experiment.scenes", "scene_for": "_experiment.scenes",
-    "contact_for": "_experiment.scenes",
     # the one builder, and closed forms
     "FilmSpec": "_physics.parameters", "film": "_physics.parameters",
-    "run_parameters": "_physics.parameters", "scene_of": "_physics.parameters",
+    "scene_of": "_physics.parameters",
     "gap_at_points": "_physics.sampling", "motor_travel": "_physics.reynolds",
-    "rigid_gap": "_physics.reynolds", "estimate_initial_gap": "_physics.estimates",
+    "rigid_gap": "_physics.reynolds",
     # many runs in one program, and the compiled-program cache
     "simulate_runs": "_numerics.batch", "bucket_length": "_numerics.batch",
     "pad_times": "_numerics.batch", "pad_segments": "_numerics.batch",
@@ -39,8 +36,8 @@ _EXPORTS = {
     "cancel_pending": "_numerics.programs",
     "can_build_in_background": "_numerics.programs",
     # the commands' shared pieces
-    "cache_dir": "_commands.environment", "raise_if_interrupted": "_commands.environment",
-    "UsageError": "_commands.args",
+    "cache_dir": "_commands.environment",
+    "UsageError": "_commands.args", "add_output_arguments": "_commands.args",
     "positive_number": "_commands.args", "OutputExistsError": "_commands.output",
     "atomic_output": "_commands.output", "check_output_folder": "_commands.output",
     "exit_code": "_commands.output", "progress": "_commands.output",

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ehdjax.internal import figure
+
 
 def rigid_central_gap(experiment, run, initial_gap_m: float, times) -> np.ndarray:
     """Reynolds' rigid-sphere central gap (m) at ``times`` (s): the paper's dashed line
@@ -36,13 +38,6 @@ def preload_plotting() -> None:
     from matplotlib import colormaps  # noqa: F401
 
 
-def _figure(width: float, height: float, columns: int = 1):
-    """A matplotlib Figure and its axes (``ehdjax.internal.figure``)."""
-    from ehdjax.internal import figure
-
-    return figure(width, height, columns)
-
-
 def write_plots(out: Path, experiment, result, predictions) -> None:
     """profiles.png and residuals.png (runs with profiles), force.png (runs with force:
     F(t), and F against the central gap, each beside Reynolds' rigid sphere),
@@ -62,7 +57,7 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
     if not predictions:
         return
 
-    fig, (ax,) = _figure(6.5, 4.5)
+    fig, (ax,) = figure(6.5, 4.5, columns=1)
     for k, name in enumerate(predictions):
         s = predictions[name].sampling
         run = runs[name]
@@ -82,7 +77,7 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
 
 
 def _plot_loss(out: Path, result) -> None:
-    fig, (ax,) = _figure(5, 3.5)
+    fig, (ax,) = figure(5, 3.5, columns=1)
     ax.semilogy(np.arange(len(result.loss_history)), result.loss_history, "o-")
     ax.set_xlabel("iteration (headline fit, lowest loss so far)")
     ax.set_ylabel(f"sum of squared residuals ({residual_unit(result)}^2)")
@@ -95,7 +90,7 @@ def _plot_response(out: Path, experiment, result, runs) -> None:
     import ehdjax as ej
 
     eta_s = result.solid_viscosity_Pa_s if result.model == "kelvin-voigt" else None
-    fig, (ax,) = _figure(6.5, 4.5)
+    fig, (ax,) = figure(6.5, 4.5, columns=1)
     k = 0
     for run in runs:
         solid = ej.HalfSpace(result.young_modulus_Pa, experiment.poisson_ratio) if (
@@ -134,7 +129,7 @@ def _plot_profiles(out: Path, predictions, names) -> None:
     from matplotlib import colormaps
 
     n = len(names)
-    fig, axes = _figure(4.5 * n, 4, n)
+    fig, axes = figure(4.5 * n, 4, n)
     for ax, name in zip(axes, names):
         s, model = predictions[name].sampling, predictions[name].gaps
         picks = np.unique(np.linspace(0, s.times.size - 1, 6).astype(int))
@@ -151,7 +146,7 @@ def _plot_profiles(out: Path, predictions, names) -> None:
         ax.legend(fontsize=7)
     fig.savefig(out / "profiles.png", dpi=110)
 
-    fig, axes = _figure(4.5 * n, 4, n)
+    fig, axes = figure(4.5 * n, 4, n)
     for ax, name in zip(axes, names):
         s, model = predictions[name].sampling, predictions[name].gaps
         res = (model - s.h_m) * 1e9
@@ -169,7 +164,7 @@ def _plot_profiles(out: Path, predictions, names) -> None:
 def _plot_force(out: Path, experiment, result, predictions, runs, names) -> None:
     """Measured and fitted F(t); F against the model's central gap, with Reynolds' rigid
     sphere on the same drive (its F against its own gap)."""
-    fig, (ax_t, ax_h) = _figure(10, 4.2, 2)
+    fig, (ax_t, ax_h) = figure(10, 4.2, 2)
     for k, name in enumerate(names):
         pred = predictions[name]
         s, run, color = pred.sampling, runs[name], f"C{k}"

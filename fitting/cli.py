@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 # Light imports only (argparse helpers); the solver loads after parsing.
-from ehdjax.internal import UsageError, positive_number
+from ehdjax.internal import UsageError, add_output_arguments, positive_number
 
 
 def _count(text: str) -> int:
@@ -36,10 +36,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fit-modulus", description=__doc__.split("\n")[0])
     p.add_argument("experiment", nargs="?", type=Path, help="experiment TOML file")
     p.add_argument("--example", action="store_true", help="fit the bundled synthetic example")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--force", action="store_true", help="replace an existing result folder")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    add_output_arguments(p, plots="write no PNG plots")
     model = p.add_mutually_exclusive_group()
     model.add_argument("--elastic", action="store_true",
                        help="force the elastic film (default: chosen from the data)")

@@ -151,3 +151,18 @@ def _module_level(name: str, target: str, mods) -> bool:
             if target == base or target in {f"{base}.{a.name}" for a in node.names}:
                 return True
     return False
+
+
+def test_every_internal_name_is_defined_and_used_by_fitting():
+    # The surface names what fitting needs, no more: each entry resolves to its module's
+    # object, and fitting imports each (a stale entry is a dead promise).
+    import ehdjax.internal as internal
+
+    imported = set()
+    for path in _modules("fitting").values():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module == "ehdjax.internal":
+                imported.update(alias.name for alias in node.names)
+    for name in internal.__all__:
+        assert getattr(internal, name) is not None, name
+    assert sorted(set(internal.__all__) - imported) == [], "not imported by fitting"

@@ -49,8 +49,7 @@ def test_experiments_and_sweeps_share_one_covering_rule(tmp_path):
     # velocity, must get the same grid either way, a bonded layer's included.
     import dataclasses
 
-    exp = load_experiment(tmp_path / "layer.toml") if (tmp_path / "layer.toml").exists() \
-        else _experiments(tmp_path)[1]
+    exp = _experiments(tmp_path)[1]  # the bonded layer's experiment
     for run in exp.runs:
         one = dataclasses.replace(exp, runs=(run,))
         scene = scene_for(exp, run, 1.08e6)

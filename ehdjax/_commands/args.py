@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 
 class UsageError(Exception):
@@ -49,3 +50,30 @@ def positive_list(what: str, unit: str, example: str):
         return values
 
     return parse
+
+
+def add_film_arguments(parser, young_modulus_default: float | None = None) -> None:
+    """``--young-modulus-Pa`` (``E``; required without a default) and
+    ``--solid-viscosity-Pa-s`` (``eta_s``; absent: an elastic film)."""
+    if young_modulus_default is None:
+        parser.add_argument("--young-modulus-Pa", type=positive_number, required=True,
+                            dest="E")
+    else:
+        parser.add_argument("--young-modulus-Pa", type=positive_number, dest="E",
+                            default=young_modulus_default,
+                            help=f"film Young's modulus (default {young_modulus_default:g})")
+    parser.add_argument("--solid-viscosity-Pa-s", type=positive_number, default=None,
+                        dest="eta_s", help="Kelvin-Voigt solid viscosity (omit for an elastic "
+                                           "film)")
+
+
+def add_output_arguments(parser, plots: str | None = None) -> None:
+    """``--out`` (required), ``--force``, ``--quiet`` and, with ``plots`` (its help),
+    ``--no-plots``: what every command that writes a result folder takes."""
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing output folder (only once the new one is "
+                             "complete)")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    if plots is not None:
+        parser.add_argument("--no-plots", action="store_true", dest="no_plots", help=plots)

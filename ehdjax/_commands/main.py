@@ -19,7 +19,7 @@ import re
 import sys
 from pathlib import Path
 
-from .args import positive_list
+from .args import add_film_arguments, add_output_arguments, positive_list
 from .args import positive_number as positive_number
 
 _velocity_list = positive_list("velocities", "nm/s", "50,100,200")
@@ -41,42 +41,28 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="run the forward model on an experiment file")
     sim.add_argument("experiment", type=Path, help="experiment TOML file")
-    sim.add_argument("--young-modulus-Pa", type=positive_number, required=True, dest="E")
-    sim.add_argument("--solid-viscosity-Pa-s", type=positive_number, default=None, dest="eta_s",
-                     help="Kelvin-Voigt solid viscosity (omit for an elastic film)")
-    sim.add_argument("--out", type=Path, required=True, help="output folder")
+    add_film_arguments(sim)
     sim.add_argument("--grid-n", type=int, default=241, help="radial nodes (default 241)")
-    sim.add_argument("--force", action="store_true",
-                     help="replace an existing output folder (only once the new one is "
-                          "complete)")
-    sim.add_argument("--no-plots", action="store_true", dest="no_plots",
-                     help="write the CSV files only (the same files, without the PNGs)")
-    sim.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_output_arguments(sim, plots="write the CSV files only (the same files, without the "
+                                    "PNGs)")
 
     swp = sub.add_parser("sweep", help="run one run's apparatus at several velocities")
     swp.add_argument("experiment", type=Path, help="experiment TOML file")
     swp.add_argument("--velocities-nm-per-s", type=_velocity_list, required=True,
                      dest="velocities", metavar="V1,V2,...",
                      help="comma-separated motor velocities in nm/s, e.g. 50,100,200,400")
-    swp.add_argument("--young-modulus-Pa", type=positive_number, default=1.08e6, dest="E",
-                     help="film Young's modulus (default 1.08e6, the paper's)")
-    swp.add_argument("--solid-viscosity-Pa-s", type=positive_number, default=None, dest="eta_s",
-                     help="Kelvin-Voigt solid viscosity (omit for an elastic film)")
+    add_film_arguments(swp, young_modulus_default=1.08e6)  # the paper's
     swp.add_argument("--run", type=_run_index, default=1, dest="run",
                      help="the run whose initial gap and motor stop are used (default 1)")
     swp.add_argument("--duration-s", type=positive_number, default=None, dest="duration",
                      help="simulated time (default: the run's duration)")
-    swp.add_argument("--out", type=Path, required=True, help="output folder")
     swp.add_argument("--grid-n", type=int, default=241, help="radial nodes (default 241)")
     swp.add_argument("--save-count", type=int, default=121,
                      help="save times from 0 to the duration (default 121; each is a "
                           "solver step end)")
     swp.add_argument("--mode", choices=("auto", "vmap", "map"), default="auto",
                      help="how the lanes run (default auto: map on CPU, vmap on GPU)")
-    swp.add_argument("--force", action="store_true",
-                     help="replace an existing output folder (only once the new one is "
-                          "complete)")
-    swp.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_output_arguments(swp)
 
     from . import response  # numpy and argparse only
 

@@ -39,7 +39,7 @@ CSV_COLUMNS = ("f_Hz", "D_nm", "G_real_N_per_m", "G_imag_N_per_m")
 from .args import UsageError as _Usage
 from .output import progress as _log
 
-from .args import positive_list, positive_number
+from .args import add_film_arguments, add_output_arguments, positive_list
 
 
 def _finite_number(text: str) -> float:
@@ -61,9 +61,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "response", help="dynamic response G*(omega, D) of the apparatus held at gaps D")
     p.add_argument("experiment", type=Path, help="experiment TOML file ([fluid], [sphere], "
                    "[film]; [spring] and [[run]] optional)")
-    p.add_argument("--young-modulus-Pa", type=positive_number, required=True, dest="E")
-    p.add_argument("--solid-viscosity-Pa-s", type=positive_number, default=None, dest="eta_s",
-                   help="Kelvin-Voigt solid viscosity (omit for an elastic film)")
+    add_film_arguments(p)
     p.add_argument("--frequency-Hz", type=positive_list("frequencies", "Hz", "20,200"), required=True,
                    dest="frequencies", metavar="F1,F2,...")
     p.add_argument("--gaps-nm", type=positive_list("gaps", "nm", "300,1000"), required=True,
@@ -73,14 +71,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    dest="approach_velocity", metavar="V",
                    help="linearise about a slow approach at V nm/s through each gap "
                         "(negative: retraction; default: the state held at rest)")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--grid-n", type=int, default=401, help="radial nodes (default 401)")
-    p.add_argument("--force", action="store_true",
-                   help="replace an existing output folder (only once the new one is "
-                        "complete)")
-    p.add_argument("--no-plots", action="store_true", dest="no_plots",
-                   help="write response.csv only")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_output_arguments(p, plots="write response.csv only")
     return p
 
 

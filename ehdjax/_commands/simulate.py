@@ -115,8 +115,6 @@ def _time_domain(experiment, args):
 
 
 SUMMARY_FILE = "summary.csv"
-
-
 SUMMARY_COLUMNS = ("run", "name", "velocity_nm_per_s", "initial_gap_nm", "status",
                    "t_final_s", "steps", "peak_strain", "final_force_N",
                    "final_h_center_nm", "min_pressure_Pa")

@@ -12,12 +12,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from .model import (FORCE_COLUMNS, PROFILE_COLUMNS,
-                    ExperimentError, _frozen, _warn)
-
-
-# Points whose time stamps differ by less than this belong to the same frame.
-_SAME_FRAME_S = 1e-9
+from .model import FORCE_COLUMNS, PROFILE_COLUMNS, ExperimentError, _frozen, _warn
 
 
 def _read_bytes(path: Path) -> bytes:

@@ -275,7 +275,8 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
     if force_path is not None:
         force_all_t, force_all_n = _read_force(force_path)
         _check_duration_covers(end, force_all_t, where, "force")
-        until, start = gap_cut(_number(table, "fit_until_gap_nm", f"{where}: ", positive=True), where, force_all_n, None)
+        until_nm = _number(table, "fit_until_gap_nm", f"{where}: ", positive=True)
+        until, start = gap_cut(until_nm, where, force_all_n, None)
         force_t, force_n = _frozen(force_all_t[:start]), _frozen(force_all_n[:start])
     elif "fit_until_gap_nm" in table:
         raise ExperimentError(f"{where}: fit_until_gap_nm cuts a force curve, and this run "
@@ -407,8 +408,9 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
     pairs, deviation = simplify(t, np.asarray(height[:end]))
     schedule = _as_schedule(pairs, path)
     # Without a force limit, the fit goes on until the model's own gap floor.
-    until, start = gap_cut(_number(table, "fit_until_gap_nm", f"{where}: ", positive=True), where, f[:end],
-                            None if limit is not None else MODEL_GAP_FLOOR_M)
+    until_nm = _number(table, "fit_until_gap_nm", f"{where}: ", positive=True)
+    until, start = gap_cut(until_nm, where, f[:end],
+                           None if limit is not None else MODEL_GAP_FLOOR_M)
     force_t, force_n = _frozen(t[:start]), _frozen(f[:start])
     gap_nm = _number(table, "initial_gap_nm", f"{where}: ", positive=True)
     if gap_nm is not None:
