@@ -19,13 +19,15 @@ _EXPORTS = {
     "MODEL_GAP_FLOOR_M": "_experiment.model",
     "load_experiment": "_experiment.load",
     "cut_force": "_experiment.force_cut",
+    "baseline_basis": "_experiment.baseline", "baseline_columns": "_experiment.baseline",
+    "identifiable_terms": "_experiment.baseline", "BASELINE_UNITS": "_experiment.baseline",
     "experiment_grid": "_experiment.layout", "run_sampling": "_experiment.layout",
     "film_spec": "_experiment.scenes", "run_row": "_experiment.scenes",
     # the one builder, and closed forms
     "FilmSpec": "_physics.parameters", "film": "_physics.parameters",
     "scene_of": "_physics.parameters",
-    "gap_at_points": "_physics.sampling", "motor_travel": "_physics.reynolds",
-    "rigid_gap": "_physics.reynolds",
+    "gap_at_points": "_physics.sampling",
+    "rigid_gap": "_physics.reynolds", "rigid_forces": "_physics.reynolds",
     # many runs in one program, and the compiled-program cache
     "simulate_runs": "_numerics.batch", "bucket_length": "_numerics.batch",
     "pad_times": "_numerics.batch", "pad_segments": "_numerics.batch",

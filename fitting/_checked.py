@@ -23,7 +23,8 @@ def _start_theta(layout: Layout, e_start, tau_start):
         theta.append(math.log(e_start))
     if layout.fit_tau:
         theta.append(tau_start or 0.0)
-    return np.asarray(theta + [0.0] * len(layout.free_gap_runs), dtype=float)
+    return np.asarray(theta + [0.0] * (len(layout.free_gap_runs)
+                                       + len(layout.free_distance_runs)), dtype=float)
 
 
 def _extend_with_tau(elastic: ModelFit, kv_layout: Layout):
@@ -50,8 +51,8 @@ def _describe(layout: Layout, fixed, unit: str):
 def _minimise(ctx: _Context, model: Model, theta, lower, upper, offset=None) -> Minimum:
     s = ctx.settings
     return minimise(model.jacobian, theta, lower, upper,
-                    trust_radius(model.layout, ctx.t_scale),
-                    dof=ctx.n_points - model.layout.size, step_tolerance=s.step_tolerance,
+                    trust_radius(model.layout, ctx.t_scale, ctx.response_runs),
+                    dof=ctx.n_points - model.layout.size - ctx.n_nuisance, step_tolerance=s.step_tolerance,
                     max_iterations=s.max_iterations, say=lambda t: ctx.say("  " + t),
                     describe=_describe(model.layout, model.fixed, ctx.data.unit),
                     offset=offset, noise_nm=ctx.data.given_sigma())
@@ -67,7 +68,7 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
     ``check=False`` stops after the uncorrected fit.
     """
     s = ctx.settings
-    lower, upper = bounds(layout, ctx.runs)
+    lower, upper = bounds(layout, ctx.runs, ctx.response_runs)
     n = s.grid_n
     theta = np.asarray(theta0, dtype=float)
     iterations = 0
@@ -81,9 +82,10 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
                             iterations)
         with ctx.timed("numerical_check"):
             if correction is None or _off_boundary(raw, layout):
-                corr, corr_error = _discretisation_correction(ctx, layout, fixed, n, raw)
+                corr, corr_error, probe = _discretisation_correction(ctx, layout, fixed, n,
+                                                                     raw, model)
             else:
-                corr, corr_error = correction
+                corr, corr_error, probe = correction
             if corr is None:
                 ctx.say("  numerical check failed: the refined grid did not solve")
                 return ModelFit(name, layout, fixed, raw, n, lower, upper, model, None,
@@ -107,7 +109,7 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
         se = standard_errors(fixed_fit.jacobian, sigma2, free)
         passed = bool(np.all(np.abs(error) <= s.numerical_tolerance * se))
         out = ModelFit(name, layout, fixed, fixed_fit, n, lower, upper, model,
-                       (corr, corr_error), fixed_fit.theta - raw.theta, error, passed,
+                       (corr, corr_error, probe), fixed_fit.theta - raw.theta, error, passed,
                        iterations)
         ratio = np.max(np.abs(error) / np.where(se > 0, se, np.inf))
         finer = _refined(_refined(n))
@@ -171,8 +173,14 @@ def _refined(n: int) -> int:
     return 2 * n - 1
 
 
-def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
-    """Corrections (nm) of the N-grid residuals at the optimum, and their error.
+def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum, model: Model):
+    """Corrections (nm) of the N-grid residuals at the optimum, their error, and the
+    correction of the probe's own force residuals (no baseline projected out, for the
+    baseline's coefficients: ``_baseline``); (None, None, None) where a grid failed.
+
+    The residuals are compared without the baseline projected out and the correction
+    projected afterwards (the projection is linear, so the fit's correction is the same),
+    which leaves the probe's force corrected too at the cost of one more evaluation.
 
     The spacing: Richardson from two grids with the spacing halved each time
     (``richardson_correction``: N = 81 is checked on 161 and 321 nodes), at the fit's
@@ -188,18 +196,19 @@ def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum):
     for model in models[1:]:  # built while the first one solves
         model.prepare("residuals")
     fine = []
-    for model in models:
-        ctx.models.append(model)
-        loss, res = model.residuals(raw.theta)
+    for check in [model] + models:
+        ctx.models.append(check)
+        loss, res = check.residuals(raw.theta, probe=True)
         if not math.isfinite(loss):
-            return None, None
+            return None, None, None
         fine.append(res)
     spacing = [ctx.grid(k).r_core / ctx.grid(k).n_core for k in levels]
-    c_spacing, error = unc.richardson_correction(raw.residuals, fine[0], fine[1],
+    c_spacing, error = unc.richardson_correction(fine[0], fine[1], fine[2],
                                                  spacing[0] / spacing[1],
                                                  spacing[1] / spacing[2])
-    c_domain = fine[2] - raw.residuals
-    return c_spacing + c_domain, error + c_domain
+    c_domain = fine[3] - fine[0]
+    probe = c_spacing + c_domain
+    return model.project(probe), model.project(error + c_domain), probe
 
 
 def _check_models(ctx: _Context, layout: Layout, fixed, n: int) -> list[Model]:

@@ -24,6 +24,7 @@ class _Context:
                  say, cache):
         """``runs``: the time-domain runs (profiles, force); ``response_runs``: G*(f, D)."""
         self.experiment, self.runs, self.settings, self.say = experiment, runs, settings, say
+        self.response_runs = tuple(response_runs)
         self.cache = cache
         self.data = _data.data_set(runs, settings.noise_nm, settings.force_noise_N,
                                    response_runs, settings.response_noise_N_per_m)
@@ -36,6 +37,8 @@ class _Context:
         head = self.batch.point_mask if self.batch is not None else np.zeros(0)
         self.point_mask = np.concatenate([head, np.ones(self.n_response)])
         self.n_points = int(np.sum(self.point_mask))
+        # Baseline coefficients eliminated by projection: parameters all the same.
+        self.n_nuisance = self.batch.n_baseline if self.batch is not None else 0
         ref = self.data.reference()
         # No noise is taken as smaller than the forward model's own resolution.
         self.sigma2_floor = (ref.resolution * ref.weight / ref.per_si) ** 2
@@ -47,6 +50,7 @@ class _Context:
         # steps near the cut do not run into the floor, the floor drops to g / 10.
         cuts = [run.force_until_gap_m for run in runs if run.force_until_gap_m is not None]
         self.min_gap_m = 0.1 * min(cuts) if cuts else MODEL_GAP_FLOOR_M
+        self.warnings: list = []  # said once per fit pass, before the statistics' own
         self.timing: dict = {}
         self.models: list[Model] = []
         self._grids: dict = {}

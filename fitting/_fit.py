@@ -123,11 +123,13 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache,
     free_gap = settings.fit_initial_gap
     free_runs = tuple(i for i, run in enumerate(runs)
                       if (free_gap if free_gap is not None else not run.initial_gap_given))
+    free_origins = _free_origins(experiment, response_runs, ctx)
     elastic_layout = Layout(settings.fit_young_modulus, False, "fixed_tau", free_runs,
-                            len(runs))
+                            len(runs), free_origins, len(response_runs))
     viscous = settings.model != "elastic"
     kv_mode = "fixed_eta" if settings.solid_viscosity_fixed is not None else "free"
-    kv_layout = Layout(settings.fit_young_modulus, True, kv_mode, free_runs, len(runs))
+    kv_layout = Layout(settings.fit_young_modulus, True, kv_mode, free_runs, len(runs),
+                       free_origins, len(response_runs))
     _prepare(ctx, elastic_layout if settings.solid_viscosity_fixed is None else None,
              kv_layout if viscous else None)
     with ctx.timed("start_scan"):
@@ -175,6 +177,20 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache,
     if prediction:
         result.prediction = _prediction(ctx, fits[headline])
     return result, [Counter(ctx.timing), [t for m in ctx.models for t in m.evaluation_times]]
+
+
+def _free_origins(experiment: Experiment, response_runs, ctx: _Context) -> tuple:
+    """The response runs whose distance origin the fit frees: those without a given
+    ``distance_offset_nm``. A bonded layer's response matrices depend on the gap itself,
+    so its origin stays where it starts (the estimate), and the fit says so."""
+    free = tuple(i for i, run in enumerate(response_runs) if not run.distance_offset_given)
+    if free and experiment.thickness_m is not None:
+        ctx.warnings.append(
+            "the distance origin of a bonded layer's G* is not fitted (its factored "
+            "response depends on each gap): it is held at its estimate from the rigid far "
+            "field; give distance_offset_nm to set it")
+        return ()
+    return free
 
 
 def _prepare(ctx: _Context, elastic: Layout | None, viscous: Layout | None) -> None:

@@ -106,6 +106,10 @@ class Batch(NamedTuple):
     force_index: jax.Array  # (R, Q)
     force: jax.Array  # (R, Q) N
     force_mask: jax.Array  # (R, Q)
+    # (R, Q, 3) orthonormal columns spanning each run's baseline at its force samples
+    # (``ehdjax.internal.baseline_basis``; zero columns where a run has fewer terms): the
+    # force residuals are projected off them, which eliminates the baseline exactly.
+    baseline: jax.Array
     weights: jax.Array  # (2,): residual units per m (profiles) and per N (force)
 
     @property
@@ -118,6 +122,16 @@ class Batch(NamedTuple):
     def n_profile_columns(self) -> int:
         return int(self.mask.shape[1])
 
+    @property
+    def n_baseline(self) -> int:
+        """The baseline coefficients eliminated, over every run (fitted parameters too)."""
+        return int(np.sum(np.linalg.norm(np.asarray(self.baseline), axis=1) > 0))
+
+    def without_baseline(self) -> "Batch":
+        """The same runs with no baseline projected out: the residuals of the probe's
+        force itself (what the baseline's coefficients are computed from)."""
+        return self._replace(baseline=np.zeros_like(np.asarray(self.baseline)))
+
 
 def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
     """Pad the runs' save times, motor programs and points to common lengths (padding is
@@ -127,7 +141,8 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
     power of two, extra times inside the run's span), so that shapes, and with them the
     compiled programs, repeat across data sets.
     """
-    from ehdjax.internal import bucket_length, pad_segments, pad_times, segment_length
+    from ehdjax.internal import (baseline_basis, bucket_length, pad_segments, pad_times,
+                                 segment_length)
 
     samplings = [sampling_for(run, 1.0) for run in runs]
     n_t = bucket_length(max(s.times.size for s in samplings))
@@ -150,6 +165,12 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
     def stack(rows):
         return np.stack(rows)
 
+    def basis(run):
+        b = baseline_basis(run.baseline_terms, run.force_t_s, run.segments)
+        out = np.zeros((n_q, 3))
+        out[:b.shape[0], :b.shape[1]] = b
+        return out
+
     profiled = [s.h_m.size > 0 for s in samplings]
     return Batch(
         h00=np.asarray([run.initial_gap_m for run in runs], dtype=np.float64),
@@ -165,6 +186,7 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
                            for s, (_, keep) in zip(samplings, padded)]),
         force=stack([pad(run.force_N, n_q) for run in runs]),
         force_mask=stack([pad(np.ones(run.force_N.size), n_q) for run in runs]),
+        baseline=stack([basis(run) for run in runs]),
         weights=np.asarray(weights, dtype=np.float64),
     )
 
@@ -178,6 +200,7 @@ class ResponseData(NamedTuple):
     g_real: jax.Array
     g_imag: jax.Array
     weight: jax.Array
+    run_index: jax.Array  # (K,) int: the response run of each point
 
 
 @dataclasses.dataclass(frozen=True)
@@ -197,7 +220,8 @@ class ResponseSpec:
 
     @staticmethod
     def of(experiment, runs) -> "ResponseSpec | None":
-        gaps = tuple(float(d) for run in runs for d in run.response_D_m)
+        gaps = tuple(float(d) for run in runs
+                     for d in run.response_D_m - run.distance_offset_m)
         if not gaps:
             return None
         return ResponseSpec(gaps, float(experiment.radius_m), float(experiment.poisson_ratio),
@@ -220,21 +244,31 @@ class ResponseSpec:
 def response_data(runs, weight: float) -> ResponseData:
     """The response runs' points, in ``ResponseSpec.of``'s order."""
     g = np.concatenate([run.response_G for run in runs])
+    index = np.concatenate([np.full(run.response_G.size, i) for i, run in enumerate(runs)])
     return ResponseData(np.concatenate([run.response_f_Hz for run in runs]),
                         np.ascontiguousarray(g.real), np.ascontiguousarray(g.imag),
-                        np.asarray(weight, dtype=np.float64))
+                        np.asarray(weight, dtype=np.float64), index.astype(np.int64))
 
 
-def _response_residuals(structure: "Structure", viscoelastic: bool, spec: ResponseSpec):
-    """``g(apparatus, log_e, tau, resp) -> (2K,)``: (G*_model - G*_measured), real parts
-    then imaginary parts, in residual units."""
+def _response_residuals(structure: "Structure", viscoelastic: bool, spec: ResponseSpec,
+                        shifted: bool):
+    """``g(apparatus, log_e, tau, distances_nm, resp) -> (2K,)``: (G*_model -
+    G*_measured), real parts then imaginary parts, in residual units; ``shifted``: the
+    points' gaps move by each run's distance offset (nm, ``Layout.distances``), which a
+    half-space's factorisation allows (its matrices do not depend on the gap)."""
+    import equinox as eqx
+
     model = spec.model()
 
-    def g(app, log_e, tau, resp):
+    def g(app, log_e, tau, distances, resp):
         resp = ResponseData(*resp)
         contact = ej.Contact(ej.Fluid(app.viscosity), ej.Sphere(app.radius),
                              structure.solid(app, jnp.exp(log_e), tau, viscoelastic))
-        big_g = model(contact, resp.frequencies)
+        moved = model
+        if shifted:
+            moved = eqx.tree_at(lambda m: m.gaps_m, model,
+                                model.gaps_m - 1e-9 * distances[resp.run_index])
+        big_g = moved(contact, resp.frequencies)
         return jnp.concatenate([jnp.real(big_g) - resp.g_real,
                                 jnp.imag(big_g) - resp.g_imag]) * resp.weight
 
@@ -262,7 +296,7 @@ def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: To
     options = tolerance.options()
 
     def f(app, log_e, tau, offset, run, weights):
-        h00, schedule, times, idx, r, h, mask, f_idx, force, f_mask = run
+        h00, schedule, times, idx, r, h, mask, f_idx, force, f_mask, basis = run
         e = jnp.exp(log_e)
         row = [app.viscosity, app.radius, app.stiffness, h00 + 1e-9 * offset, e, app.poisson]
         if structure.layered:
@@ -272,8 +306,9 @@ def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: To
         spec = FilmSpec(layer=structure.layered, kelvin_voigt=viscoelastic)
         sol = ej.simulate(scene_of(spec, row, schedule), times, grid, options)
         gaps = gap_at_points(sol, app.radius, idx, r)
+        res_f = (sol.force[f_idx] - force) * weights[1] * f_mask
         res = jnp.concatenate([(gaps - h) * weights[0] * mask,
-                               (sol.force[f_idx] - force) * weights[1] * f_mask])
+                               res_f - basis @ (basis.T @ res_f)])
         ok = sol.status == 0
         return jnp.where(ok, res, jnp.nan), ok, Fields(gaps, sol.h[:, 0], sol.force, sol.valid)
 
@@ -310,7 +345,8 @@ def _residual_program(structure: Structure, layout: Layout, grid, options, spec)
     with batch, apparatus and resp as tuples (what ``jax.export`` serialises); an empty
     batch (no time-domain run) or resp (no response run) contributes nothing."""
     f = _run_residuals(structure, layout.viscoelastic, grid, options)
-    g = None if spec is None else _response_residuals(structure, layout.viscoelastic, spec)
+    g = None if spec is None else _response_residuals(
+        structure, layout.viscoelastic, spec, bool(layout.free_distance_runs))
 
     def residuals(theta, batch, app, fixed, resp):
         app = Apparatus(*app)
@@ -324,7 +360,7 @@ def _residual_program(structure: Structure, layout: Layout, grid, options, spec)
             parts.append(res.reshape(-1))
             ok = ok & jnp.all(run_ok)
         if g is not None:
-            parts.append(g(app, log_e, tau, resp))
+            parts.append(g(app, log_e, tau, layout.distances(theta), resp))
         return jnp.concatenate(parts), ok
 
     def evaluate(theta, batch, app, fixed, resp):
@@ -342,8 +378,9 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec)
     ``fields`` those of ``Fields``, each with a leading run axis (an empty tuple without
     time-domain runs): a plain tuple, as ``jax.export`` serialises it."""
     f = _run_residuals(structure, layout.viscoelastic, grid, options)
-    g = None if spec is None else _response_residuals(structure, layout.viscoelastic, spec)
-    n_material = layout.n_material
+    g = None if spec is None else _response_residuals(
+        structure, layout.viscoelastic, spec, bool(layout.free_distance_runs))
+    n_material, n_distance = layout.n_material, len(layout.free_distance_runs)
     onehot = np.zeros((layout.n_runs, len(layout.free_gap_runs)))
     for col, run_index in enumerate(layout.free_gap_runs):
         onehot[run_index, col] = 1.0
@@ -375,20 +412,29 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec)
                 return res, run_ok, j_mat, j_off, fields
 
             res, run_ok, j_mat, j_off, fields = jax.lax.map(one, _per_run(batch) + (offsets,))
-            # Material columns, then one h00 column per free run (zero for the others).
+            # Material columns, then one h00 column per free run (zero for the others),
+            # then the response runs' distance offsets (no time-domain run has one).
             j_gap = j_off[:, :, None] * jnp.asarray(onehot)[:, None, :]
+            j_none = jnp.zeros(j_gap.shape[:2] + (n_distance,))
             res_parts.append(res.reshape(-1))
-            jac_parts.append(jnp.concatenate([j_mat, j_gap], axis=2).reshape(-1, theta.shape[0]))
+            jac_parts.append(jnp.concatenate([j_mat, j_gap, j_none], axis=2)
+                             .reshape(-1, theta.shape[0]))
             ok = ok & jnp.all(run_ok)
         if g is not None:
-            def k(free):
-                r = g(app, *material(free), resp)
+            start = layout.distance_start
+
+            def k(x):  # the material parameters, then the distance offsets
+                free = x[:n_material]
+                moved = jnp.concatenate([theta[:start], x[n_material:]])
+                r = g(app, *material(free), layout.distances(moved), resp)
                 return r, r
 
-            j_mat, r = jax.jacfwd(k, has_aux=True)(theta[:n_material])
+            x = jnp.concatenate([theta[:n_material], theta[start:]])
+            j_x, r = jax.jacfwd(k, has_aux=True)(x)
             res_parts.append(r)
             jac_parts.append(jnp.concatenate(
-                [j_mat, jnp.zeros((r.shape[0], theta.shape[0] - n_material))], axis=1))
+                [j_x[:, :n_material], jnp.zeros((r.shape[0], start - n_material)),
+                 j_x[:, n_material:]], axis=1))
         return _finish(jnp.concatenate(res_parts), ok, jnp.concatenate(jac_parts)) + (
             tuple(fields),)
 
@@ -476,9 +522,35 @@ class Model:
             return []
         return [Fields(*(x[i] for x in stacked)) for i in range(len(stacked[0]))]
 
-    def residuals(self, theta):
-        """(loss, residuals (R * (P + Q) + 2 K,)), residual units."""
-        return self._call("residuals", np.asarray(theta, dtype=np.float64))
+    def probe_jacobian(self, theta):
+        """(residuals, Jacobian) as ``jacobian``'s, with no baseline projected out of the
+        force residuals: those of the probe's force alone, from which the baseline's
+        coefficients and their errors follow (``fitting._baseline``)."""
+        theta = np.asarray(theta, dtype=np.float64)
+        _, res, jac, _ = self._call("jacobian", theta, self.batch.without_baseline())
+        return res, jac
+
+    def residuals(self, theta, probe: bool = False):
+        """(loss, residuals (R * (P + Q) + 2 K,)), residual units; ``probe``: with no
+        baseline projected out (``probe_jacobian``)."""
+        batch = self.batch.without_baseline() if probe and self.batch is not None else None
+        return self._call("residuals", np.asarray(theta, dtype=np.float64), batch)
+
+    def project(self, residuals) -> np.ndarray:
+        """Flat residuals with each run's baseline projected off its force residuals, as
+        the programs do (``Batch.baseline``)."""
+        residuals = np.array(residuals, dtype=np.float64)
+        if self.batch is None:
+            return residuals
+        basis = np.asarray(self.batch.baseline)
+        n_runs, q = basis.shape[:2]
+        width = int(np.asarray(self.batch.mask).shape[1]) + q
+        head = residuals[:n_runs * width].reshape(n_runs, width)
+        force = head[:, width - q:]
+        head[:, width - q:] = force - np.einsum("rqk,rk->rq", basis,
+                                               np.einsum("rqk,rq->rk", basis, force))
+        residuals[:n_runs * width] = head.reshape(-1)
+        return residuals
 
     def losses(self, thetas):
         """Losses (K,) of K parameter vectors (K, n_theta), in one compiled call."""
@@ -496,13 +568,14 @@ class Model:
             _compiled(kind, self.structure, self.layout, self.grid, self.options,
                       self.spec, self._args(np.zeros(shape)), self.cache, background=True)
 
-    def _args(self, theta):
-        batch = () if self.batch is None else tuple(self.batch)
+    def _args(self, theta, batch=None):
+        batch = self.batch if batch is None else batch
+        batch = () if batch is None else tuple(batch)
         return (theta, batch, tuple(self.apparatus), self.fixed, self.response)
 
-    def _call(self, kind, theta):
+    def _call(self, kind, theta, batch=None):
         start = time.perf_counter()
-        args = self._args(theta)
+        args = self._args(theta, batch)
         program = _compiled(kind, self.structure, self.layout, self.grid, self.options,
                             self.spec, args, self.cache)
         out = jax.block_until_ready(program(*args))

@@ -10,10 +10,12 @@ The parameter vector ``theta`` holds, in this order, what is free of:
   tau rather than eta_s because it is the time the film's dynamics depend on, nearly
   uncorrelated with E.
 - ``h00_offset_nm[run]``: each free run's starting gap, in nm from the loader's estimate.
+- ``distance_offset_nm[run]``: each response run's distance origin, in nm from the
+  loader's estimate (the true mean gap is the recorded D minus the offset).
 
 Each parameter has a trust radius in its own scale (a factor e in E, a step of the larger
 of tau and the data's time scale in tau, 50 nm in h00), applied per component, so one
-stiff direction never freezes the others.
+stiff direction never freezes the others (half the smallest gap in a distance offset).
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ class Layout(NamedTuple):
     tau_mode: str
     free_gap_runs: tuple
     n_runs: int
+    free_distance_runs: tuple = ()  # response runs (their index among them) with a free D origin
+    n_response_runs: int = 0
 
     @property
     def fit_tau(self) -> bool:
@@ -54,11 +58,31 @@ class Layout(NamedTuple):
 
     @property
     def size(self) -> int:
+        return self.n_material + len(self.free_gap_runs) + len(self.free_distance_runs)
+
+    @property
+    def distance_start(self) -> int:
+        """Where the distance offsets begin in theta (they come last)."""
         return self.n_material + len(self.free_gap_runs)
 
-    def names(self, run_names) -> list[str]:
+    def names(self, run_names, response_names=()) -> list[str]:
         out = (["log_E"] if self.fit_e else []) + (["tau_s"] if self.fit_tau else [])
-        return out + [f"h00_offset_nm[{run_names[i]}]" for i in self.free_gap_runs]
+        return (out + [f"h00_offset_nm[{run_names[i]}]" for i in self.free_gap_runs]
+                + [f"distance_offset_nm[{response_names[i]}]"
+                   for i in self.free_distance_runs])
+
+    def distances(self, theta):
+        """(n_response_runs,) each response run's distance offset in nm from its start
+        (0 where it is held); numpy in, numpy out, else JAX."""
+        values = theta[self.distance_start:]
+        if isinstance(theta, np.ndarray):
+            out = np.zeros(self.n_response_runs)
+            out[list(self.free_distance_runs)] = values
+            return out
+        out = jnp.zeros(self.n_response_runs)
+        if not self.free_distance_runs:
+            return out
+        return out.at[jnp.asarray(self.free_distance_runs)].set(values)
 
     def index(self, name: str) -> int | None:
         """Position of ``log_E`` or ``tau_s`` in theta, None when not free."""
@@ -90,16 +114,18 @@ class Layout(NamedTuple):
             tau = fixed[1]
         if not self.free_gap_runs:
             return log_e, tau, xp.zeros(n_runs)
+        gaps = theta[k:k + len(self.free_gap_runs)]
         if xp is np:
             offsets = np.zeros(n_runs)
-            offsets[list(self.free_gap_runs)] = theta[k:]
+            offsets[list(self.free_gap_runs)] = gaps
             return log_e, tau, offsets
-        offsets = jnp.zeros(n_runs).at[jnp.asarray(self.free_gap_runs)].set(theta[k:])
+        offsets = jnp.zeros(n_runs).at[jnp.asarray(self.free_gap_runs)].set(gaps)
         return log_e, tau, offsets
 
 
-def bounds(layout: Layout, runs) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds of theta (tau >= 0 exactly; h00 above a few nm)."""
+def bounds(layout: Layout, runs, response_runs=()) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of theta (tau >= 0 exactly; h00 above a few nm; every
+    response point's true gap above 1 nm)."""
     lower, upper = [], []
     if layout.fit_e:
         lower.append(_LOG_E_RANGE[0])
@@ -110,6 +136,10 @@ def bounds(layout: Layout, runs) -> tuple[np.ndarray, np.ndarray]:
     for i in layout.free_gap_runs:
         lower.append(_MIN_GAP_NM - runs[i].initial_gap_m * 1e9)
         upper.append(np.inf)
+    for i in layout.free_distance_runs:
+        run = response_runs[i]
+        lower.append(-np.inf)
+        upper.append(float(np.min(run.response_D_m) - run.distance_offset_m) * 1e9 - 1.0)
     return np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
 
 
@@ -123,8 +153,13 @@ def time_scale(runs) -> float:
     return float(np.median(np.concatenate(spacings)))
 
 
-def trust_radius(layout: Layout, t_scale: float):
-    """``radius(theta) -> (n_theta,)``: the largest step of each parameter per iteration."""
+def trust_radius(layout: Layout, t_scale: float, response_runs=()):
+    """``radius(theta) -> (n_theta,)``: the largest step of each parameter per iteration;
+    a distance offset's is half its run's smallest true gap there (at least 10 nm), so
+    that it moves on the scale where it matters and never steps a gap below zero."""
+    smallest = [float(np.min(response_runs[i].response_D_m)
+                      - response_runs[i].distance_offset_m) * 1e9
+                for i in layout.free_distance_runs]
 
     def radius(theta):
         theta = np.asarray(theta)
@@ -134,6 +169,8 @@ def trust_radius(layout: Layout, t_scale: float):
         if layout.fit_tau:
             out.append(max(float(theta[layout.index("tau_s")]), t_scale))
         out += [50.0] * len(layout.free_gap_runs)  # nm
+        moved = theta[layout.distance_start:]
+        out += [max(10.0, 0.5 * (gap - d)) for gap, d in zip(smallest, moved)]  # nm
         return np.asarray(out)
 
     return radius

@@ -20,14 +20,28 @@ def rigid_central_gap(experiment, run, initial_gap_m: float, times) -> np.ndarra
 
 
 def rigid_force(experiment, run, initial_gap_m: float, times) -> tuple:
-    """Reynolds' rigid-sphere (central gap m, force N) at ``times``: the spring law
-    ``F = k (x0 - h00 + d(t))`` on ``rigid_central_gap``."""
-    from ehdjax.internal import motor_travel
+    """Reynolds' rigid-sphere (central gap m, force N) at ``times``
+    (``ehdjax.internal.rigid_forces``: the spring's deflection integrated as such)."""
+    from ehdjax.internal import rigid_forces
 
     x0 = rigid_central_gap(experiment, run, initial_gap_m, times)
-    durations, velocities = run.segments
-    travel = np.asarray([motor_travel(durations, velocities, t) for t in times])
-    return x0, experiment.stiffness_N_per_m * (x0 - initial_gap_m + travel)
+    force = rigid_forces(experiment.viscosity_Pa_s, experiment.radius_m,
+                         experiment.stiffness_N_per_m, run.segments,
+                         np.asarray([initial_gap_m]), times)[0]
+    return x0, force
+
+
+def fitted_baseline(result, run, times) -> np.ndarray:
+    """The baseline the fit eliminated from ``run``'s force (N) at ``times`` (s): zero for
+    a run without one; its fixed terms are already off the run's force."""
+    from ehdjax.internal import baseline_columns
+
+    terms = [(term, item["value"]) for term, item in result.baseline.get(run.name, {}).items()
+             if isinstance(item, dict) and item["status"] == "fitted"]
+    out = np.zeros(np.size(times))
+    for term, value in terms:
+        out += value * baseline_columns((term,), times, run.segments)[:, 0]
+    return out
 
 
 def preload_plotting() -> None:
@@ -100,15 +114,16 @@ def _plot_response(out: Path, experiment, result, runs) -> None:
             solid = ej.KelvinVoigt(solid, eta_s)
         scene = ej.Scene(ej.Fluid(experiment.viscosity_Pa_s), ej.Sphere(experiment.radius_m),
                          ej.Drive(1.0, 1e-9, 1e-6), solid)
+        shift = result.distance_offset_nm.get(run.name, 0.0) * 1e-9  # the fitted origin
         for f in np.unique(run.response_f_Hz):
             sel = run.response_f_Hz == f
-            d = np.sort(run.response_D_m[sel])
+            d = np.sort(run.response_D_m[sel] - shift)
             dense = np.geomspace(d[0], d[-1], 60)
             g = np.asarray(ej.response(scene, [f], dense).G)[0]
             color = f"C{k % 10}"
             k += 1
             meas = run.response_G[sel]
-            dm = run.response_D_m[sel]
+            dm = run.response_D_m[sel] - shift
             ax.loglog(dm * 1e9, np.abs(meas.real), "o", ms=3, color=color,
                       label=f"{run.name} {f:g} Hz G' measured")
             ax.loglog(dm * 1e9, np.abs(meas.imag), "s", ms=3, mfc="none", color=color,
@@ -118,7 +133,7 @@ def _plot_response(out: Path, experiment, result, runs) -> None:
             rigid = 6 * np.pi * experiment.viscosity_Pa_s * experiment.radius_m**2 * (
                 2 * np.pi * f) / dense
             ax.loglog(dense * 1e9, rigid, ":", color="grey", lw=1)
-    ax.set_xlabel("mean gap D (nm)")
+    ax.set_xlabel("mean gap D (nm), from the fitted distance origin")
     ax.set_ylabel("|G'|, |G''| (N/m)")
     ax.set_title("dynamic response (dotted: rigid wall G'')")
     ax.legend(fontsize=6, ncol=2)
@@ -171,6 +186,8 @@ def _plot_force(out: Path, experiment, result, predictions, runs, names) -> None
         t = s.times[s.force_index]
         model_f = pred.force[s.force_index]
         valid = pred.valid[s.force_index]
+        base = fitted_baseline(result, run, run.force_t_s)
+        has_base = bool(np.any(base))
         ax_t.plot(run.force_t_s, run.force_N * 1e9, ".", ms=2, color=color, alpha=0.5,
                   label=f"{name} measured")
         if run.force_all_t_s.size > run.force_t_s.size:  # past the model-gap cut
@@ -179,12 +196,18 @@ def _plot_force(out: Path, experiment, result, predictions, runs, names) -> None
                       color="0.6", alpha=0.5,
                       label=f"{name} not fitted (model gap < "
                             f"{run.force_until_gap_m * 1e9:g} nm)")
-        ax_t.plot(t[valid], model_f[valid] * 1e9, "-", color=color, label=f"{name} fit")
+        ax_t.plot(t[valid], (model_f[valid] + base[valid]) * 1e9, "-", color=color,
+                  label=f"{name} fit" + (" (probe + baseline)" if has_base else ""))
+        if has_base:
+            ax_t.plot(run.force_t_s, base * 1e9, ":", lw=1.2, color="0.3",
+                      label=f"{name} fitted baseline (offset, slope, drag)")
         gap, rigid = rigid_force(experiment, run, result.initial_gap_nm[name] * 1e-9, s.times)
         ax_t.plot(s.times, rigid * 1e9, "--", lw=1, color=color, label=f"{name} rigid")
         centre = pred.central_gap[s.force_index]
-        ax_h.plot(centre[valid] * 1e9, run.force_N[valid] * 1e9, ".", ms=2, color=color,
-                  alpha=0.5, label=f"{name} measured (at the fit's gap)")
+        probe = run.force_N - base
+        ax_h.plot(centre[valid] * 1e9, probe[valid] * 1e9, ".", ms=2, color=color,
+                  alpha=0.5, label=f"{name} measured" + (" - baseline" if has_base else "")
+                  + " (at the fit's gap)")
         ax_h.plot(centre[valid] * 1e9, model_f[valid] * 1e9, "-", color=color,
                   label=f"{name} fit")
         ax_h.plot(gap * 1e9, rigid * 1e9, "--", lw=1, color=color,
@@ -241,6 +264,21 @@ def write_report(result, payload, plots: bool = True) -> str:
                      f"{d[f'noise_{u}']:.4g} {_shown(u)} | "
                      f"{'unknown' if free is None else f'{free:.4g} {_shown(u)}'} | "
                      f"{'yes' if d['misfit'] else 'no'} |")
+    if result.baseline:
+        lines += ["", "AFM baseline (recorded force = probe force + offset + slope x travel + "
+                      "drag x drive velocity), eliminated exactly from the fit (variable "
+                      "projection):", "",
+                  "| run | term | value | standard error | correlation with E | status |",
+                  "|---|---|---|---|---|---|"]
+        for name, terms in result.baseline.items():
+            for term, item in _baseline_terms(terms):
+                value = "-" if item["value"] is None else (
+                    f"{item['value']:.4g} {_shown(item['unit'])}")
+                se = f"{item['stderr']:.2g}" if "stderr" in item else "-"
+                corr = (f"{item['correlation_with_E']:+.3f}" if "correlation_with_E" in item
+                        else "-")
+                lines.append(f"| {name} | {term} | {value} | {se} | {corr} | "
+                             f"{item['status']} |")
     if result.force_cuts:
         lines += ["", "Force curves fitted until the model's minimum gap reaches a floor (the "
                       "cut moves with the fitted parameters):", "",
@@ -320,6 +358,15 @@ def summary(result) -> str:
                  else "model-free noise unknown")
         lines.append(f"{name}: {d['points']} points, residual rms "
                      f"{d[f'residual_rms_{u}']:.3g} {_shown(u)}, {noise}")
+    for name, d in result.distance_offset_nm.items():
+        se = result.distance_offset_stderr_nm.get(name, 0.0)
+        lines.append(f"distance offset[{name}] = {d:.3f} +- {se:.2g} nm{tag}" if se else
+                     f"distance offset[{name}] = {d:.3f} nm (held)")
+    for name, terms in result.baseline.items():
+        shown = [f"{term} {item['value']:.4g} +- {item['stderr']:.2g} {_shown(item['unit'])}"
+                 if item["status"] == "fitted" else f"{term} {item['status']}"
+                 for term, item in _baseline_terms(terms)]
+        lines.append(f"baseline[{name}]: " + ", ".join(shown))
     for name, c in result.force_cuts.items():
         lines.append(f"force[{name}] fitted until the model's gap reaches "
                      f"{c['until_gap_nm']:g} nm: {c['samples']} of {c['of']} samples, to "
@@ -333,6 +380,11 @@ def summary(result) -> str:
                  f"{result.iterations} iterations")
     lines.append(f"took {result.wall_time_s:.1f} s")
     return "\n".join(lines)
+
+
+def _baseline_terms(terms: dict):
+    """(term, entry) of one run's baseline, without its diagnostics."""
+    return [(term, item) for term, item in terms.items() if isinstance(item, dict)]
 
 
 def _lr_text(result) -> str:
@@ -355,7 +407,7 @@ def residual_unit(result) -> str:
 
 def _shown(unit: str) -> str:
     """A unit as printed ("N_per_m" in keys is N/m)."""
-    return unit.replace("_per_", "/")
+    return unit.replace("_per_", "/").replace("_", " ")
 
 
 def _unit_of(entry: dict) -> str:

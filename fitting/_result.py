@@ -24,7 +24,9 @@ class ModelFit:
     lower: np.ndarray
     upper: np.ndarray
     model: Model  # the residual model on grid_n (for bounds)
-    # (correction, its estimated error), nm, (R*P,) each: added to the grid_n residuals.
+    # (correction, its estimated error, the probe force's correction), residual units,
+    # each like the residuals: the first two added to the grid_n residuals, the third to
+    # those without the baseline projected out (``Model.probe_jacobian``).
     correction: tuple | None
     numerical_shift: np.ndarray  # theta units: corrected minus uncorrected optimum
     numerical_error: np.ndarray  # theta units: estimated error of that correction
@@ -87,6 +89,13 @@ class FitResult:
     # the samples fitted of those given, the last one's time and force, where the fitted
     # model reaches the gap, and how many cuts and fits it took (``_ForceCuts.report``).
     force_cuts: dict = dataclasses.field(default_factory=dict)
+    # Per AFM run with a baseline: {term: {value, unit, stderr, correlation_with_E,
+    # status}} for "offset" (N), "slope" (N/m), "drag" (N s/m) (``_baseline``).
+    baseline: dict = dataclasses.field(default_factory=dict)
+    # Per response run: the distance origin (nm; true mean gap = recorded D minus it),
+    # and its standard error (0 where given or held).
+    distance_offset_nm: dict = dataclasses.field(default_factory=dict)
+    distance_offset_stderr_nm: dict = dataclasses.field(default_factory=dict)
     # With ``fit(..., keep_prediction=True)``: {run name: ``RunPrediction``}, the model at
     # the headline optimum, for plots (not part of fit.json).
     prediction: dict | None = dataclasses.field(default=None, repr=False, compare=False)

@@ -10,6 +10,7 @@ import numpy as np
 
 from . import _data
 from . import _uncertainty as unc
+from ._baseline import baselines
 from ._context import _Context
 from ._optimizer import Minimum, gauss_newton_step, standard_errors, with_offset
 from ._result import FitResult, ModelFit
@@ -21,7 +22,7 @@ def _sigma2(ctx: _Context, mf_min: Minimum) -> float:
     given = ctx.data.given_sigma()
     if given is not None:
         return given**2
-    return mf_min.loss / max(1, ctx.n_points - mf_min.theta.size)
+    return mf_min.loss / max(1, ctx.n_points - mf_min.theta.size - ctx.n_nuisance)
 
 
 def _rms(ctx: _Context, mf: ModelFit) -> float:
@@ -80,9 +81,9 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
     if it is not None:  # eta = tau E: the delta method with the tau-log E covariance
         c_te = cov[it, ie] if ie is not None else 0.0
         eta_se = math.sqrt(max(0.0, e**2 * cov[it, it] + eta**2 * var_le + 2 * e * eta * c_te))
-    names = layout.names([r.name for r in ctx.runs])
+    names = layout.names([r.name for r in ctx.runs], [r.name for r in ctx.response_runs])
     ident = {}
-    warnings_ = []
+    warnings_ = list(ctx.warnings)
     if ie is not None and not (math.isfinite(e_se) and e_se < _IDENTIFIABLE_REL_ERR * e):
         bound = unc.profile_bound(_corrected(mf), m.theta, m.loss,
                                   unc.CHI2_ONE_SIDED_95 * sigma2, ie, -1.0, math.log(2.0),
@@ -108,6 +109,15 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
         h00[run.name] = run.initial_gap_m * 1e9 + float(offsets[i])
         h00_se[run.name] = float(se[free_cols[i]]) if i in free_cols else 0.0
 
+    origin, origin_se = {}, {}
+    free_origin = {i: layout.distance_start + col
+                   for col, i in enumerate(layout.free_distance_runs)}
+    moved = layout.distances(m.theta)
+    for i, run in enumerate(ctx.response_runs):
+        origin[run.name] = run.distance_offset_m * 1e9 + float(moved[i])
+        origin_se[run.name] = float(se[free_origin[i]]) if i in free_origin else 0.0
+    baseline, baseline_warnings = baselines(ctx, mf, cov, sigma2)
+    warnings_.extend(baseline_warnings)
     data = _data.summaries(ctx.data, m.residuals, ctx.batch, ctx.n_response, sigma2)
     misfit = any(entry["misfit"] for entry in data.values())
     chi2 = _data.chi2_per_point(ctx.data, m.residuals, ctx.batch, ctx.n_response)
@@ -157,7 +167,8 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
         converged=converged, reason=reason, valid=converged and not misfit,
         warnings=warnings_, identifiability=ident,
         loss_history=[float(x) for x in m.history], wall_time_s=0.0, timing_s={},
-        settings=dataclasses.asdict(s), data=data,
+        settings=dataclasses.asdict(s), data=data, baseline=baseline,
+        distance_offset_nm=origin, distance_offset_stderr_nm=origin_se,
     )
 
 
@@ -223,4 +234,7 @@ def _physical(mf: ModelFit, delta, ctx: _Context) -> dict:
         out["eta_s_Pa_s"] = e * d_tau + tau * e * d_le
     for col, i in enumerate(layout.free_gap_runs):
         out[f"h00_nm[{ctx.runs[i].name}]"] = float(delta[layout.n_material + col])
+    for col, i in enumerate(layout.free_distance_runs):
+        out[f"distance_offset_nm[{ctx.response_runs[i].name}]"] = float(
+            delta[layout.distance_start + col])
     return out

@@ -106,12 +106,19 @@ def test_afm_file_gives_force_data_and_a_measured_drive(tmp_path):
     # the recorded approach: net travel over the kept part at about 5 um/s
     assert np.sum(durations * velocities) / np.sum(durations) == pytest.approx(5e-6, rel=0.05)
     # Without a force limit, fitted until the model's gap floor (1 nm): every sample is a
-    # candidate, and the fit starts from those below a quarter of the largest force and
-    # before Reynolds' rigid sphere from h00 = 3000 nm reaches 1 nm.
+    # candidate, and the fit starts from those the rigid sphere and the baseline explain
+    # (``gap_from_approach``), before Reynolds' rigid sphere from h00 = 3000 nm reaches
+    # 1 nm.
     assert run.force_until_gap_m == 1e-9 and run.force_all_t_s[0] == 0.0
     assert run.force_all_N.size == run.force_all_t_s.size > run.force_N.size > 100
-    assert np.max(run.force_N) <= 0.25 * np.max(run.force_all_N)
+    from ehdjax._experiment.baseline import baseline_columns
+    from ehdjax._physics.estimates import gap_from_approach
     from ehdjax._physics.reynolds import rigid_gap
+    t = run.force_all_t_s
+    estimate = gap_from_approach(t, run.force_all_N, run.segments,
+                                 baseline_columns(("offset", "slope"), t, run.segments),
+                                 1e-3, 5e-6, 0.05)
+    assert run.force_N.size == estimate.explained
     x0 = rigid_gap(1e-3, 5e-6, 0.05, run.segments, 3e-6, run.force_all_t_s)
     assert np.all(x0[:run.force_N.size] > 1e-9)
     np.testing.assert_array_equal(run.force_N, run.force_all_N[:run.force_N.size])
@@ -123,16 +130,23 @@ def test_afm_file_gives_force_data_and_a_measured_drive(tmp_path):
     assert limited.force_until_gap_m is None  # a force limit alone is a fixed cut
     gap = load_experiment(_afm_experiment(
         tmp_path, "initial_gap_nm = 3000\nfit_until_gap_nm = 25\n")).runs[0]
-    # the rigid sphere reaches 25 nm before 1 nm: an earlier first cut
-    assert gap.force_until_gap_m == 25e-9 and 8 <= gap.force_N.size < run.force_N.size
+    # the rigid sphere reaches 25 nm before 1 nm: a first cut no later, and above 25 nm
+    assert gap.force_until_gap_m == 25e-9 and 8 <= gap.force_N.size <= run.force_N.size
+    assert np.all(x0[:gap.force_N.size] > 25e-9)
 
 
 @pytest.mark.parametrize("extra, message", [
     ('force = "f.csv"\n', "afm gives the force and the drive; remove force"),
     ('velocity_nm_per_s = 5\n', "remove velocity_nm_per_s"),
     ('afm_segment = "sideways"\n', "segment must be one of"),
-    ('afm_max_force_N = 1e-10\nafm_force_offset_N = -1e-9\n',
+    # With no baseline fitted, the fixed offset alone puts every sample above the limit.
+    ('afm_max_force_N = 1e-10\nafm_force_offset_N = -1e-9\nafm_baseline = "none"\n',
      "leaves 0 samples before contact"),
+    ('afm_baseline = "tilt"\n', "afm_baseline must be one of 'offset\\+slope\\+drag', "
+                              "'offset\\+slope', 'offset', 'none', got the string 'tilt'"),
+    ('afm_drag_N_s_per_m = "1e-4"\n', "afm_drag_N_s_per_m must be a number, got the string '1e-4' "
+                                     "\\(remove the quotes\\)"),
+    ('afm_baseline_slope_N_per_m = inf\n', "afm_baseline_slope_N_per_m must be finite"),
     ('fit_until_gap_nm = 0.5\n', r"fit_until_gap_nm = 0.5 is below the model's "
                                   r"minimum-gap floor of 1 nm"),
 ])

@@ -24,11 +24,12 @@ _START_FORCE_FRACTION = 0.25
 
 
 def gap_cut(gap_nm: float | None, where: str, force_n: np.ndarray,
-            default_m: float | None) -> tuple[float | None, int]:
+            default_m: float | None, start: int | None = None) -> tuple[float | None, int]:
     """``(until_gap_m, start)``: the model gap (m) down to which the force is fitted
     (``gap_nm``, the run's ``fit_until_gap_nm``, else ``default_m``; None: every sample),
-    and the samples of the fit's first pass: those before the force first passes a
-    quarter of its largest value. ``where`` names the run in messages."""
+    and the samples of the fit's first pass: ``start`` if given (at least 8), else those
+    before the force first passes a quarter of its largest value. ``where`` names the run
+    in messages."""
     until = gap_nm / 1e9 if gap_nm is not None else default_m
     if until is None:
         return None, force_n.size
@@ -36,6 +37,8 @@ def gap_cut(gap_nm: float | None, where: str, force_n: np.ndarray,
         raise ExperimentError(
             f"{where}: fit_until_gap_nm = {gap_nm:g} is below the model's minimum-gap floor "
             f"of {MODEL_GAP_FLOOR_M * 1e9:g} nm, where its runs stop")
+    if start is not None:
+        return until, int(min(max(start, 8), force_n.size))
     above = np.flatnonzero(force_n > _START_FORCE_FRACTION * float(np.max(force_n)))
     start = int(above[0]) if above.size else force_n.size
     if start < 8:

@@ -26,10 +26,11 @@ try:
 except ModuleNotFoundError:  # Python 3.10: the same parser under its old name
     import tomli as tomllib  # type: ignore[no-redef]
 
-from .._physics.estimates import estimate_initial_gap, gap_from_force
+from .._physics.estimates import estimate_initial_gap, gap_from_approach, gap_from_force
 from .columns import (_check_increasing, _check_response_row, _check_time, _decode,
                       _parses_as_float, _read_bytes, _read_columns, _read_force,
                       _read_profiles)
+from . import baseline
 from .force_cut import cut_force, gap_cut, rigid_start
 from .model import (DRIVE_COLUMNS, MODEL_GAP_FLOOR_M, RESPONSE_COLUMNS, Experiment,
                     ExperimentError, Run, _frozen, _warn)
@@ -46,7 +47,9 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "film": ("poisson_ratio", "thickness_um"),
     "run": ("velocity_nm_per_s", "profiles", "initial_gap_nm", "motor_stop_s", "duration_s",
             "schedule", "force", "drive", "afm", "afm_segment", "afm_index",
-            "afm_max_force_N", "afm_force_offset_N", "fit_until_gap_nm", "response"),
+            "afm_max_force_N", "afm_force_offset_N", "afm_baseline_slope_N_per_m",
+            "afm_drag_N_s_per_m", "afm_baseline", "fit_until_gap_nm", "response",
+            "distance_offset_nm"),
 }
 _HOME_TABLE = {key: table for table, keys in _TABLE_KEYS.items() for key in keys}
 _REQUIRED_KEYS = {"fluid": "viscosity_Pa_s", "sphere": "radius_m",
@@ -236,7 +239,7 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
     _warn_unknown(table, _TABLE_KEYS["run"], str(toml_path), f"[[run]] #{index}")
     key_path = f"{where}: "
     if "response" in table:
-        return _parse_response_run(table, index, toml_path)
+        return _parse_response_run(table, index, toml_path, radius_m, viscosity)
     if "afm" in table:
         return _parse_afm_run(table, index, toml_path, radius_m, viscosity, stiffness)
     schedule = _schedule(table, key_path)
@@ -330,25 +333,48 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
     return run
 
 
-def _parse_response_run(table: dict[str, Any], index: int, toml_path: Path) -> Run:
+def _parse_response_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float,
+                        viscosity: float) -> Run:
     """A measured dynamic response (``response = "g.csv"``): G*(f, D) about held gaps,
-    fitted by ``ehdjax.response``. It has no drive and no time-domain data."""
+    fitted by ``ehdjax.response``. It has no drive and no time-domain data. Its distance
+    origin is ``distance_offset_nm`` if given, else estimated from the rigid far field
+    (``estimate_distance_offset``: 1/G'' against D), and the fit frees it."""
+    from .._physics.origin import estimate_distance_offset
+
     where = f"{toml_path}: [[run]] #{index}"
-    clash = [k for k in table if k != "response"]
+    clash = [k for k in table if k not in ("response", "distance_offset_nm")]
     if clash:
         raise ExperimentError(
-            f"{where}: a response run holds only response (G* about held gaps has no "
-            f"drive); remove {', '.join(clash)} or put them in a run of their own")
+            f"{where}: a response run holds only response and distance_offset_nm (G* about "
+            f"held gaps has no drive); remove {', '.join(clash)} or put them in a run of "
+            "their own")
     path = _data_path(table, "response", where, toml_path)
     (f, d_nm, g_re, g_im), _ = _read_columns(path, RESPONSE_COLUMNS, _check_response_row)
     empty = _frozen(np.zeros(0))
     g = np.array(g_re + 1j * g_im)
     g.setflags(write=False)
+    offset_nm = _number(table, "distance_offset_nm", f"{where}: ")
+    given = offset_nm is not None
+    if given:
+        offset = offset_nm * 1e-9
+        if not offset < float(np.min(d_nm)) * 1e-9:
+            raise ExperimentError(
+                f"{where}: distance_offset_nm = {offset_nm:g} is not below the smallest "
+                f"D_nm in {path.name} ({float(np.min(d_nm)):g}): every true gap D_nm - "
+                "distance_offset_nm must be positive")
+    else:
+        try:
+            offset = estimate_distance_offset(f, d_nm * 1e-9, g, viscosity, radius_m)
+        except ValueError as err:
+            _warn(f"{path}: the distance offset starts at 0 ({err})")
+            offset = 0.0
+        offset = min(offset, 0.5 * float(np.min(d_nm)) * 1e-9)
     return Run(index=index, name=path.stem, velocity_m_per_s=0.0, t_s=empty, r_m=empty,
                h_m=empty, initial_gap_m=float(np.max(d_nm)) / 1e9, initial_gap_given=True,
                motor_stop_s=None, duration_s=None, profiles_path=None,
                response_f_Hz=_frozen(f), response_D_m=_frozen(d_nm / 1e9), response_G=g,
-               response_path=path)
+               response_path=path, distance_offset_m=float(offset),
+               distance_offset_given=given)
 
 
 def _measured_drive(path: Path) -> tuple[tuple[tuple[float, float], ...], float]:
@@ -393,32 +419,45 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
     except AfmError as err:
         raise ExperimentError(str(err)) from None
     limit = _number(table, "afm_max_force_N", f"{where}: ", positive=True)
-    offset = _number(table, "afm_force_offset_N", f"{where}: ") or 0.0
-    f = np.asarray(curve.force_N) - offset  # the baseline, as the user sets it
+    t0 = float(curve.t_s[0])
+    t_all = np.asarray(curve.t_s) - t0
+    height = curve.travel_measured_m if curve.travel_measured_m is not None else curve.travel_m
+    pairs, deviation = simplify(t_all, np.asarray(height))
+    schedule = _as_schedule(pairs, path)
+    segments = tuple(np.asarray(x) for x in zip(*schedule))
+    terms, fixed = _afm_baseline(table, where)
+    f = np.asarray(curve.force_N) - sum(
+        value * baseline.baseline_columns((term,), t_all, segments)[:, 0] for term, value in fixed)
+    gap_nm = _number(table, "initial_gap_nm", f"{where}: ", positive=True)
+    scan = [term for term, cover in (("offset", {"offset", "drag"}), ("slope", {"slope"}))
+            if cover & set(terms)]  # on the approach the drag is an offset
+    try:
+        estimate = gap_from_approach(t_all, f, segments,
+                                     baseline.baseline_columns(tuple(scan), t_all, segments),
+                                     viscosity, radius_m, stiffness)
+    except ValueError as err:
+        raise ExperimentError(f"{path}: {err}") from None
     end = f.size
     if limit is not None:
-        above = np.flatnonzero(f > limit)
+        above = np.flatnonzero(f - estimate.baseline_N > limit)
         end = int(above[0]) if above.size else f.size
         if end < 8:
             raise ExperimentError(f"{where}: afm_max_force_N = {limit:g} leaves {end} samples "
                                   "before contact; a fit needs more (raise the limit)")
-    t0 = float(curve.t_s[0])
-    t = np.asarray(curve.t_s[:end]) - t0
-    height = curve.travel_measured_m if curve.travel_measured_m is not None else curve.travel_m
-    pairs, deviation = simplify(t, np.asarray(height[:end]))
-    schedule = _as_schedule(pairs, path)
+    t = t_all[:end]
+    if end < f.size:  # the drive up to the last sample fitted
+        pairs, deviation = simplify(t, np.asarray(height[:end]))
+        schedule = _as_schedule(pairs, path)
     # Without a force limit, the fit goes on until the model's own gap floor.
     until_nm = _number(table, "fit_until_gap_nm", f"{where}: ", positive=True)
     until, start = gap_cut(until_nm, where, f[:end],
-                           None if limit is not None else MODEL_GAP_FLOOR_M)
+                           None if limit is not None else MODEL_GAP_FLOOR_M,
+                           start=estimate.explained)
     force_t, force_n = _frozen(t[:start]), _frozen(f[:start])
-    gap_nm = _number(table, "initial_gap_nm", f"{where}: ", positive=True)
     if gap_nm is not None:
         gap_m, given = gap_nm / 1e9, True
     else:
-        first = next((v for _, v in schedule if v != 0.0), 0.0)
-        gap_m, given = _gap_from_force(force_t, force_n, first, viscosity, radius_m,
-                                       stiffness, path), False
+        gap_m, given = estimate.initial_gap_m, False
     k_file = curve.spring_constant_N_per_m
     if stiffness is not None and k_file is not None and not (
             0.8 <= stiffness / k_file <= 1.25):
@@ -431,11 +470,28 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
               force_N=force_n, force_path=path, drive_path=path, drive_deviation_m=deviation,
               force_until_gap_m=until,
               force_all_t_s=_frozen(t if until is not None else np.zeros(0)),
-              force_all_N=_frozen(f[:end] if until is not None else np.zeros(0)))
+              force_all_N=_frozen(f[:end] if until is not None else np.zeros(0)),
+              baseline_terms=terms, baseline_fixed=fixed)
     if until is not None:
         run = cut_force(run, rigid_start(t, run.segments, gap_m, viscosity, radius_m,
                                          stiffness, until, start))
     return run
+
+
+def _afm_baseline(table: Mapping[str, Any], where: str) -> tuple[tuple, tuple]:
+    """(the baseline terms the fit eliminates, (term, value) pairs the user fixed):
+    ``afm_baseline`` chooses the terms (default all three), and a term's own key
+    (``afm_force_offset_N``, ``afm_baseline_slope_N_per_m``, ``afm_drag_N_s_per_m``) fixes
+    it, whether or not ``afm_baseline`` names it."""
+    choice = table.get("afm_baseline", "offset+slope+drag")
+    if not isinstance(choice, str) or choice not in baseline.BASELINES:
+        raise ExperimentError(
+            f"{where}: afm_baseline must be one of "
+            f"{', '.join(map(repr, baseline.BASELINES))}, got {_show(choice)}")
+    fixed = tuple((term, value) for term in baseline.TERMS
+                  if (value := _number(table, baseline.KEYS[term], f"{where}: ")) is not None)
+    held = {term for term, _ in fixed}
+    return tuple(t for t in baseline.BASELINES[choice] if t not in held), fixed
 
 
 def _schedule(table: Mapping[str, Any], where: str) -> tuple[tuple[float, float], ...] | None:

@@ -83,6 +83,10 @@ class Run:
     response_D_m: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
     response_G: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=complex))
     response_path: Path | None = None
+    # A response run's distance origin (m): its true mean gaps are ``response_D_m`` minus
+    # this; given (``distance_offset_nm``) or the estimate the fit starts from.
+    distance_offset_m: float = 0.0
+    distance_offset_given: bool = True
     # The force fitted until the model's minimum gap falls to ``force_until_gap_m`` (m;
     # None: every sample in ``force_t_s``). Then ``force_t_s``/``force_N`` hold the samples
     # of the current cut and ``force_all_t_s``/``force_all_N`` every candidate sample;
@@ -91,6 +95,11 @@ class Run:
     force_until_gap_m: float | None = None
     force_all_t_s: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
     force_all_N: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
+    # An AFM record's baseline (``baseline``): the terms the fit eliminates from the force
+    # ("offset", "slope", "drag"), and (term, value) pairs fixed by the user, already
+    # taken off ``force_N`` (N, N/m, N s/m).
+    baseline_terms: tuple = ()
+    baseline_fixed: tuple = ()
 
     @property
     def has_profiles(self) -> bool:

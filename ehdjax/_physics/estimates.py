@@ -1,5 +1,6 @@
 """Estimates that start a fit from the data alone (numpy only): a run's undeformed gap
-h00 from its earliest profile, or from a force curve through Reynolds' rigid law.
+h00 from its earliest profile, from a force curve through Reynolds' rigid law, or from
+an AFM approach whose baseline is unknown.
 
 They raise ``ValueError`` saying what is missing; the experiment reader adds the file.
 """
@@ -7,7 +8,7 @@ They raise ``ValueError`` saying what is missing; the experiment reader adds the
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -56,3 +57,105 @@ def gap_from_force(t_s: np.ndarray, f_n: np.ndarray, velocity: float, viscosity:
         raise ValueError(f"the initial gap estimated from the force ({gap * 1e9:.3g} nm) is "
                          "not positive")
     return gap
+
+
+class ApproachEstimate(NamedTuple):
+    """What an approach curve tells before any fit (``gap_from_approach``)."""
+
+    initial_gap_m: float  # h00, the rigid sphere's best start
+    explained: int  # leading samples the rigid sphere and the baseline describe
+    baseline_N: np.ndarray  # (Q,) the baseline fitted with it, at every sample given
+    noise_N: float  # the force noise it was judged by
+
+
+# Candidate starting gaps per decade of the scan, and its range (m).
+_PER_DECADE = 25
+_LOWEST_GAP_M = 10e-9
+_LEVELS = 3
+
+
+def gap_from_approach(t_s, f_n, segments, baseline, viscosity: float, radius_m: float,
+                      stiffness: float) -> ApproachEstimate:
+    """A starting h00 from an AFM approach whose baseline is unknown.
+
+    Reynolds' rigid sphere on the spring (``rigid_forces``) from each of a log-spaced scan
+    of h00 (10 nm to 20x the travel, at least 20 um), with the linear ``baseline``
+    columns ((Q, k) at the samples ``t_s``: an offset, a slope with travel) projected out
+    exactly; for each, the longest run of leading approach samples whose chi^2 stays
+    within what the noise allows. A film's deformation and contact only ever end that
+    run early, and a wrong h00 ends it earlier (too small: the force rises too soon; too
+    large: it rises too late), so no flat far field, no particular shape and no window
+    fixed in advance is needed: the h00 that explains the most samples wins (ties: the
+    least chi^2), then scanned again twice around it, 8x finer each time. The noise is the record's own, from
+    third differences of the force.
+
+    ``t_s`` (s, from the drive's start), ``f_n`` (N), ``segments`` = (durations s,
+    velocities m/s). The fit frees h00; this is only where it starts.
+    """
+    from .reynolds import drive_at, rigid_forces
+
+    t, f = np.asarray(t_s, dtype=np.float64), np.asarray(f_n, dtype=np.float64)
+    a_all = np.asarray(baseline, dtype=np.float64).reshape(t.size, -1)
+    travel, velocity = drive_at(segments, t)
+    if not np.any(velocity > 0) or not viscosity > 0:
+        raise ValueError("cannot estimate the initial gap from a force curve whose motor "
+                         "does not approach")
+    turn = int(np.argmax(travel)) + 1  # the approach: up to the largest travel
+    n = max(turn, min(8, t.size))
+    t_a, f_a, x_a, a = t[:n], f[:n], travel[:n], a_all[:n]
+    noise = _force_noise(f_a)
+    top = max(20e-6, 20.0 * float(np.max(x_a)))
+    k = a.shape[1]
+    m = np.arange(1, n + 1) - k  # degrees of freedom of each prefix
+    allowed = np.maximum(m, 0) + 4.0 * np.sqrt(2.0 * np.maximum(m, 1)) + 10.0
+    low, high, per_decade = _LOWEST_GAP_M, top, _PER_DECADE
+    for _ in range(_LEVELS):  # the scan, then twice around its best, 8x finer each time
+        count = int(math.ceil(per_decade * math.log10(high / low))) + 1
+        h00 = np.geomspace(low, high, count)
+        chi2 = _prefix_chi2(h00, t_a, f_a, x_a, a, segments, viscosity, radius_m,
+                            stiffness, rigid_forces)
+        bad = chi2 / noise**2 > allowed
+        bad[:, :k + 1] = False
+        explained = np.where(bad.any(axis=1), np.argmax(bad, axis=1), n)
+        best_n = int(np.max(explained))
+        tied = np.flatnonzero(explained == best_n)
+        i = int(tied[np.argmin(chi2[tied, best_n - 1])])
+        step = math.log(h00[1] / h00[0]) if count > 1 else 0.0
+        low, high = h00[i] * math.exp(-2 * step), h00[i] * math.exp(2 * step)
+        per_decade *= 8
+    gap = float(h00[i])
+    model = rigid_forces(viscosity, radius_m, stiffness, segments, np.asarray([gap]), t_a)[0]
+    window = slice(0, best_n)
+    coef = np.linalg.lstsq(a[window], (f_a - model)[window], rcond=None)[0] if k else []
+    return ApproachEstimate(gap, best_n, a_all @ np.asarray(coef) if k else
+                            np.zeros(t.size), noise)
+
+
+def _force_noise(f: np.ndarray) -> float:
+    """White noise of a force record (N) from its third differences (a smooth curve's
+    are small): the median absolute value scaled to a Gaussian sigma, / sqrt(20); at
+    least 1e-6 of the force's range (noise-free data)."""
+    spread = float(np.max(f) - np.min(f)) if f.size else 0.0
+    floor = max(1e-6 * spread, 1e-18)
+    if f.size < 8:
+        return floor
+    d3 = np.diff(f, 3)
+    return max(float(np.median(np.abs(d3))) / 0.6744897501960817 / math.sqrt(20.0), floor)
+
+
+def _prefix_chi2(h00, t, f, travel, a, segments, viscosity, radius, stiffness, rigid_forces):
+    """(C, n) chi^2 (N^2) of the first 1..n samples against the rigid sphere from each
+    h00, after the least-squares baseline (columns ``a``) of those samples."""
+    e = f[None, :] - rigid_forces(viscosity, radius, stiffness, segments, h00, t)
+    e = e - np.median(f)  # smaller sums to cancel (the offset column takes it back)
+    s = np.cumsum(e * e, axis=1)
+    k = a.shape[1]
+    if k == 0:
+        return s
+    scale = np.maximum(np.max(np.abs(a), axis=0), 1e-300)
+    a = a / scale
+    gram = np.cumsum(a[:, :, None] * a[:, None, :], axis=0)  # (n, k, k)
+    gram = gram + 1e-12 * np.eye(k) * np.trace(gram, axis1=1, axis2=2)[:, None, None]
+    b = np.cumsum(e[:, :, None] * a[None, :, :], axis=1)  # (C, n, k)
+    coef = np.linalg.solve(gram[None], b[..., None])[..., 0]
+    return np.maximum(s - np.sum(b * coef, axis=-1), 0.0)
