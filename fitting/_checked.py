@@ -112,8 +112,11 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
                        (corr, corr_error, probe), fixed_fit.theta - raw.theta, error, passed,
                        iterations)
         ratio = np.max(np.abs(error) / np.where(se > 0, se, np.inf))
-        finer = _refined(_refined(n))
-        if passed or _refined(_refined(finer)) > s.max_grid_n or not fixed_fit.converged:
+        # On to the check's finest grid, or, where its own check would pass max_grid_n,
+        # to the next one (161 nodes checked on 321 and 641 within the default 1000).
+        finer = next((k for k in (_refined(_refined(n)), _refined(n))
+                      if _refined(_refined(k)) <= s.max_grid_n), None)
+        if passed or finer is None or not fixed_fit.converged:
             ctx.say(f"  numerical error {ratio:.2g} of a standard error "
                     f"({'within' if passed else 'ABOVE'} {s.numerical_tolerance:g})")
             return out

@@ -11,6 +11,7 @@ from ehdjax import make_grid
 from ehdjax.internal import MODEL_GAP_FLOOR_M, Experiment
 
 from . import _data
+from ._lack_of_fit import series_of
 from ._model import (Batch, Model, ResponseSpec, Tolerance, fit_grid, make_batch,
                      response_data)
 from ._parameters import Layout, time_scale
@@ -34,6 +35,8 @@ class _Context:
         if response_runs:
             self.response = (ResponseSpec.of(experiment, response_runs),
                              response_data(response_runs, self.data.response_weight()))
+        # The series the misfit test looks for smooth structure along (_lack_of_fit).
+        self.series = series_of(self.batch, self.response)
         head = self.batch.point_mask if self.batch is not None else np.zeros(0)
         self.point_mask = np.concatenate([head, np.ones(self.n_response)])
         self.n_points = int(np.sum(self.point_mask))

@@ -139,38 +139,71 @@ def data_set(runs, noise_nm: float | None, force_noise_N: float | None,
 
 
 def split(residuals, batch, n_response: int) -> dict:
-    """The real (unpadded) residuals of each type, in residual units. ``batch`` (None
-    without time-domain runs) holds the first entries, then the 2 K of the response."""
+    """The real (unpadded) residuals of each type, in residual units (or the rows of a
+    Jacobian, (n, p), the same way). ``batch`` (None without time-domain runs) holds the
+    first entries, then the 2 K of the response."""
     residuals = np.asarray(residuals)
+    trailing = residuals.shape[1:]
+    n = residuals.shape[0]
     out = {}
     if batch is not None:
-        head = residuals[:residuals.size - n_response]
-        res = head.reshape(np.asarray(batch.h00).shape[0], -1)
+        head = residuals[:n - n_response]
+        res = head.reshape((np.asarray(batch.h00).shape[0], -1) + trailing)
         p = batch.n_profile_columns
         parts = {"profiles": (res[:, :p], np.asarray(batch.mask)),
                  "force": (res[:, p:], np.asarray(batch.force_mask))}
         out = {name: r[m > 0] for name, (r, m) in parts.items() if m.size and np.any(m > 0)}
     if n_response:
-        out["response"] = residuals[residuals.size - n_response:]
+        out["response"] = residuals[n - n_response:]
     return out
 
 
-def summaries(data: DataSet, residuals, batch, n_response: int, sigma2: float) -> dict:
+def summaries(data: DataSet, residuals, batch, n_response: int, sigma2: float,
+              jacobian=None, series=None) -> dict:
     """Per type: points, the fit's noise, the model-free noise, the residual rms (each in
-    the type's unit) and whether the residuals sit far above the model-free noise."""
+    the type's unit), the smooth-structure test of its residuals (with the fit's
+    ``jacobian`` and the types' ``series``, ``_lack_of_fit.series_of``) and whether either
+    says misfit: residuals far above the model-free noise, or structure the model leaves
+    (p below ``MISFIT_ALPHA``)."""
+    from ._lack_of_fit import MISFIT_ALPHA, baseline_span, lack_of_fit
+
     parts = split(residuals, batch, n_response)
+    rows = split(jacobian, batch, n_response) if jacobian is not None else {}
     out = {}
     for t in data.types:
         r = parts.get(t.name, np.zeros(0))
         to_unit = t.per_si / t.weight  # residual units -> the type's unit
         rms = float(math.sqrt(np.mean(r**2))) * to_unit if r.size else float("nan")
+        test = None
+        if series is not None and t.name in series and t.name in rows and r.size:
+            span = baseline_span(batch) if t.name == "force" else None
+            test = lack_of_fit(r, rows[t.name], *series[t.name], span=span)
+        structured = test is not None and test["p_value"] < MISFIT_ALPHA
+        above = misfit(t, rms)
         entry = {"points": t.points, f"noise_{t.unit}": math.sqrt(sigma2) * to_unit,
                  f"noise_model_free_{t.unit}": t.noise_model_free,
-                 f"residual_rms_{t.unit}": rms, "misfit": misfit(t, rms)}
+                 f"residual_rms_{t.unit}": rms, "misfit": above or structured,
+                 "misfit_above_noise": above, "misfit_structure": structured,
+                 "lack_of_fit": test}
         if t.noise_given is not None:
             entry[f"noise_given_{t.unit}"] = t.noise_given
         out[t.name] = entry
     return out
+
+
+def misfit_reason(name: str, entry: dict, unit: str) -> str:
+    """Why a type's entry of ``summaries`` is a misfit, in a line (without "MISFIT")."""
+    shown = unit.replace("_per_", "/").replace("_", " ")
+    rms, free = entry[f"residual_rms_{unit}"], entry[f"noise_model_free_{unit}"]
+    test = entry.get("lack_of_fit")
+    if entry.get("misfit_above_noise", True):
+        return (f"{name} residual rms {rms:.3g} {shown} is {rms / free:.2g} x the noise "
+                f"{free:.3g} {shown} estimated without the model: a local minimum or a "
+                "model that does not describe these data")
+    return (f"{name} residuals keep structure the model lacks (smooth along each series: "
+            f"F = {test['F']:.3g} on {test['k']} and {test['nu']} degrees of freedom, p = "
+            f"{test['p_value']:.2g}): a model that does not describe these data (an "
+            "unmodelled offset, drag or contact?)")
 
 
 def misfit(t: DataType, rms: float) -> bool:

@@ -326,12 +326,10 @@ def summary(result) -> str:
         lines.append(f"NOT A RESULT: the fit did not converge ({result.reason})")
         tag = "  (not a result)"
     elif result.misfit:
+        from ._data import misfit_reason
+
         name, d = next((n, d) for n, d in result.data.items() if d["misfit"])
-        u = _unit_of(d)
-        lines.append(f"NOT A RESULT: {name} residual rms {d[f'residual_rms_{u}']:.3g} "
-                     f"{_shown(u)} against a noise of {d[f'noise_model_free_{u}']:.3g} "
-                     f"{_shown(u)} estimated without the model: a local minimum or a wrong "
-                     "model")
+        lines.append("NOT A RESULT: " + misfit_reason(name, d, _unit_of(d)))
         tag = "  (not a result)"
     lines.append(f"model {result.model}" + _lr_text(result))
     e_info = result.identifiability.get("E", {})

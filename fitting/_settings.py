@@ -66,7 +66,7 @@ class FitSettings:
     numerical_check: bool = True
     numerical_tolerance: float = 0.2
     max_grid_n: int = 1000
-    max_iterations: int = 30
+    max_iterations: int = 60
     step_tolerance: float = 0.01
     rtol: float = 1e-6
     unroll_stages: bool = False

@@ -36,7 +36,7 @@ def _misfit(ctx: _Context, mf: ModelFit, need_estimate=True) -> bool:
     if all(t.noise_model_free is None for t in ctx.data.types):
         return not need_estimate
     summary = _data.summaries(ctx.data, mf.minimum.residuals, ctx.batch, ctx.n_response,
-                              1.0)
+                              1.0, mf.minimum.jacobian, ctx.series)
     return any(entry["misfit"] for entry in summary.values())
 
 
@@ -118,18 +118,14 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
         origin_se[run.name] = float(se[free_origin[i]]) if i in free_origin else 0.0
     baseline, baseline_warnings = baselines(ctx, mf, cov, sigma2)
     warnings_.extend(baseline_warnings)
-    data = _data.summaries(ctx.data, m.residuals, ctx.batch, ctx.n_response, sigma2)
+    data = _data.summaries(ctx.data, m.residuals, ctx.batch, ctx.n_response, sigma2,
+                           m.jacobian, ctx.series)
     misfit = any(entry["misfit"] for entry in data.values())
     chi2 = _data.chi2_per_point(ctx.data, m.residuals, ctx.batch, ctx.n_response)
     for t in ctx.data.types:
         entry, u = data[t.name], t.unit
         if entry["misfit"]:
-            rms, free_noise = entry[f"residual_rms_{u}"], entry[f"noise_model_free_{u}"]
-            shown = u.replace("_per_", "/")
-            warnings_.insert(0, f"MISFIT: {t.name} residual rms {rms:.3g} {shown} is "
-                                f"{rms / free_noise:.2g} x the noise {free_noise:.3g} {shown} "
-                                "estimated without the model: a local minimum or a model "
-                                "that does not describe these data")
+            warnings_.insert(0, "MISFIT: " + _data.misfit_reason(t.name, entry, u))
         if t.noise_model_free is None:
             where = {"profiles": "profile", "force": "force curve",
                      "response": "frequency"}[t.name]

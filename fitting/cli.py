@@ -66,7 +66,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-numerical-check", action="store_true",
                    help="skip the discretisation check and correction (error bars then "
                         "leave out the numerical error)")
-    p.add_argument("--max-iterations", type=_count, default=30)
+    p.add_argument("--max-iterations", type=_count, default=60,
+                   help="iterations of each fit before it stops, not converged (default "
+                        "60: a Kelvin-Voigt fit of an approach-only AFM curve took 45)")
     return p
 
 
