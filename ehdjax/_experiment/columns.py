@@ -8,11 +8,13 @@ import csv
 import math
 import os
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, NamedTuple, Sequence
 
 import numpy as np
 
-from .model import FORCE_COLUMNS, PROFILE_COLUMNS, ExperimentError, _frozen, _warn
+from .._physics.estimates import estimate_apex
+from .model import (FORCE_COLUMNS, IMAGE_COLUMNS, LINE_COLUMNS, PROFILE_COLUMNS,
+                    ExperimentError, _frozen, _warn)
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -44,25 +46,101 @@ def _decode(data: bytes, where: str) -> str:
         ) from None
 
 
-def _read_profiles(path: Path, radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a profiles CSV; returns read-only ``t`` (s), ``r`` (m), ``h`` (m) in file order."""
-    (t, r_um, h_nm), numbers = _read_columns(path, PROFILE_COLUMNS, _check_signs)
-    _check_duplicates(t, r_um, numbers, path)
+class Profiles(NamedTuple):
+    """A profiles CSV in SI, read-only arrays in file order: ``kind`` "radial" (``r_um``),
+    "line" (``x_um``) or "image" (``x_um``, ``y_um``); ``x``, ``y`` the positions in the
+    instrument's frame (empty where the file has none), the apex (m) and whether each
+    coordinate was given; ``r`` the distance from that apex."""
+
+    kind: str
+    t: np.ndarray
+    r: np.ndarray
+    h: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    apex: tuple = (0.0, 0.0)
+    apex_given: tuple = (True, True)
+
+
+def _profile_columns(names: Sequence[str]):
+    """The columns a profiles header asks for, and their check: an ``x_um`` column makes
+    it a line, with ``y_um`` an image; otherwise the radial ``t_s,r_um,h_nm``."""
+    if "x_um" in names:
+        return (IMAGE_COLUMNS if "y_um" in names else LINE_COLUMNS), _check_positioned
+    return PROFILE_COLUMNS, _check_signs
+
+
+def _read_profiles(path: Path, radius_m: float, apex_um=(None, None),
+                   where: str | None = None) -> Profiles:
+    """Read a profiles CSV (``t_s,r_um,h_nm``, ``t_s,x_um,h_nm`` or
+    ``t_s,x_um,y_um,h_nm``). ``apex_um``: the run's ``apex_x_um``, ``apex_y_um`` (None
+    where not given), which hold the apex instead of its estimate from the earliest frame
+    (``estimate_apex``); ``where`` names the run's table in messages about them."""
+    where = where or str(path)
+    wanted, columns, numbers = _read_chosen_columns(path, _profile_columns)
+    t, h_nm = columns[0], columns[-1]
+    empty = _frozen(np.zeros(0))
+    kind = {PROFILE_COLUMNS: "radial", LINE_COLUMNS: "line", IMAGE_COLUMNS: "image"}[wanted]
+    if kind == "radial":
+        given = [k for k, v in zip(("apex_x_um", "apex_y_um"), apex_um) if v is not None]
+        if given:
+            raise ExperimentError(
+                f"{where}: {given[0]} places the apex of profiles in an instrument's frame "
+                f"(t_s,x_um,h_nm or t_s,x_um,y_um,h_nm); {path.name} gives r_um, the "
+                f"distance from the apex itself: remove {given[0]}")
+        r_um = columns[1]
+        _check_duplicates(t, (r_um,), ("r_um",), numbers, path)
+        _warn_units(r_um, h_nm, radius_m, path)
+        return Profiles(kind, _frozen(t), _frozen(r_um / 1e6), _frozen(h_nm / 1e9), empty,
+                        empty)
+    if kind == "line" and apex_um[1] is not None:
+        raise ExperimentError(
+            f"{where}: apex_y_um places an image's apex, and {path.name} is a line "
+            f"(t_s,x_um,h_nm: a line through the apex has no y): remove apex_y_um")
+    x_um = columns[1]
+    y_um = columns[2] if kind == "image" else None
+    coords = (x_um,) if y_um is None else (x_um, y_um)
+    _check_duplicates(t, coords, ("x_um", "y_um")[:len(coords)], numbers, path)
+    x_c, y_c = apex_um[0], apex_um[1] if kind == "image" else 0.0
+    if x_c is None or y_c is None:
+        try:
+            est = estimate_apex(t, x_um * 1e-6, h_nm * 1e-9,
+                                None if y_um is None else y_um * 1e-6)
+        except ValueError as err:
+            keys = "apex_x_um" + (" and apex_y_um" if kind == "image" else "")
+            raise ExperimentError(f"{path}: {err}; give {keys} in the [[run]] table") from None
+        x_c = est[0] * 1e6 if x_c is None else x_c
+        y_c = est[1] * 1e6 if y_c is None else y_c
+    r_um = np.abs(x_um - x_c) if y_um is None else np.hypot(x_um - x_c, y_um - y_c)
     _warn_units(r_um, h_nm, radius_m, path)
-    return _frozen(t), _frozen(r_um / 1e6), _frozen(h_nm / 1e9)
+    return Profiles(kind, _frozen(t), _frozen(r_um / 1e6), _frozen(h_nm / 1e9),
+                    _frozen(x_um / 1e6), empty if y_um is None else _frozen(y_um / 1e6),
+                    (x_c * 1e-6, y_c * 1e-6),
+                    (apex_um[0] is not None, kind != "image" or apex_um[1] is not None))
 
 
 def _read_columns(path: Path, wanted: Sequence[str], check):
     """A CSV's ``wanted`` columns as float64 arrays, and the file's line number of each
     row. Every problem (no header, a missing column, a bad cell, a value ``check``
     refuses) is an ``ExperimentError`` naming the file and line."""
+    _, columns, numbers = _read_chosen_columns(path, lambda names: (wanted, check))
+    return columns, numbers
+
+
+def _read_chosen_columns(path: Path, choose):
+    """``_read_columns`` with the columns and their check chosen from the header's names
+    (``choose(names) -> (wanted, check)``): (wanted, columns, line numbers)."""
     text = _decode(_read_bytes(path), str(path))
     lines = [(n, line) for n, line in _numbered_lines(text) if line.strip()]
     if not lines:
-        raise ExperimentError(f"{path}: file is empty; expected a header {','.join(wanted)}")
+        raise ExperimentError(f"{path}: file is empty; expected a header "
+                              f"{','.join(choose(())[0])}")
+    wanted, check = choose(_cells(lines[0][1], f"{path}: line {lines[0][0]}"))
+    wanted = tuple(wanted)
     columns = _header_columns(lines[0], path, wanted)
     rows = _data_rows(lines[1:], columns, path, wanted, check)
-    return [np.array(col, dtype=np.float64) for col in zip(*rows)], [n for n, _ in lines[1:]]
+    return (wanted, [np.array(col, dtype=np.float64) for col in zip(*rows)],
+            [n for n, _ in lines[1:]])
 
 
 def _read_force(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -186,21 +264,33 @@ def _check_signs(values: Sequence[float], texts: Sequence[str], where: str) -> N
         )
 
 
-def _check_duplicates(t: np.ndarray, r_um: np.ndarray, lines: Sequence[int], path: Path) -> None:
-    """The same (t, r) twice is a copy-paste slip: which value is the measurement?"""
-    pair = _first_duplicate(t, r_um)
+def _check_positioned(values: Sequence[float], texts: Sequence[str], where: str) -> None:
+    """A row in an instrument's frame (``x_um``, ``y_um`` may be negative): time since
+    the motor started, and a positive gap (the last value)."""
+    _check_time(values, texts, where)
+    if values[-1] <= 0.0:
+        raise ExperimentError(
+            f"{where}: h_nm must be positive (a film thickness), got {texts[-1]}")
+
+
+def _check_duplicates(t: np.ndarray, coords, names, lines: Sequence[int], path: Path) -> None:
+    """The same (t, r) (or (t, x), (t, x, y)) twice is a copy-paste slip: which value is
+    the measurement?"""
+    pair = _first_duplicate(t, *coords)
     if pair is not None:
         first, second = pair
+        at = ", ".join(f"{name} = {c[second]:g}" for name, c in zip(names, coords))
         raise ExperimentError(
             f"{path}: line {lines[second]} repeats the point t_s = {t[second]:g}, "
-            f"r_um = {r_um[second]:g} of line {lines[first]}"
+            f"{at} of line {lines[first]}"
         )
 
 
-def _first_duplicate(t: np.ndarray, r: np.ndarray) -> tuple[int, int] | None:
-    """Indices ``(earlier, later)`` of the first repeated ``(t, r)`` pair, if any."""
-    seen: dict[tuple[float, float], int] = {}
-    for i, key in enumerate(zip(t.tolist(), r.tolist())):
+def _first_duplicate(t: np.ndarray, *coords: np.ndarray) -> tuple[int, int] | None:
+    """Indices ``(earlier, later)`` of the first repeated ``(t, r)`` (or ``(t, x, y)``)
+    point, if any."""
+    seen: dict[tuple, int] = {}
+    for i, key in enumerate(zip(t.tolist(), *(c.tolist() for c in coords))):
         if key in seen:
             return seen[key], i
         seen[key] = i

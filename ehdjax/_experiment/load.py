@@ -13,6 +13,7 @@ not pull in jax.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import os
@@ -49,7 +50,7 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
             "schedule", "force", "drive", "afm", "afm_segment", "afm_index",
             "afm_max_force_N", "afm_force_offset_N", "afm_baseline_slope_N_per_m",
             "afm_drag_N_s_per_m", "afm_baseline", "fit_until_gap_nm", "response",
-            "distance_offset_nm"),
+            "distance_offset_nm", "apex_x_um", "apex_y_um"),
 }
 _HOME_TABLE = {key: table for table, keys in _TABLE_KEYS.items() for key in keys}
 _REQUIRED_KEYS = {"fluid": "viscosity_Pa_s", "sphere": "radius_m",
@@ -271,9 +272,17 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
     force_t = force_n = _frozen(np.zeros(0))
     if profiles_path is None and force_path is None:
         _check_simulable(end, gap_nm, where)
+    apex_um = tuple(_number(table, key, key_path) for key in ("apex_x_um", "apex_y_um"))
+    profiles = None
     if profiles_path is not None:
-        t_s, r_m, h_m = _read_profiles(profiles_path, radius_m)
+        profiles = _read_profiles(profiles_path, radius_m, apex_um, where)
+        t_s, r_m, h_m = profiles.t, profiles.r, profiles.h
         _check_duration_covers(end, t_s, where, "profiles")
+    elif any(v is not None for v in apex_um):
+        key = "apex_x_um" if apex_um[0] is not None else "apex_y_um"
+        raise ExperimentError(f"{where}: {key} places the apex of measured profiles, and "
+                              "this run has none (give profiles = \"...csv\", or remove "
+                              "the key)")
     until, force_all_t, force_all_n = None, force_t, force_n
     if force_path is not None:
         force_all_t, force_all_n = _read_force(force_path)
@@ -321,6 +330,11 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
         force_all_t_s=force_all_t if until is not None else _frozen(np.zeros(0)),
         force_all_N=force_all_n if until is not None else _frozen(np.zeros(0)),
     )
+    if profiles is not None and profiles.kind != "radial":
+        run = dataclasses.replace(run, x_m=profiles.x, y_m=profiles.y,
+                                  apex_x_m=profiles.apex[0], apex_y_m=profiles.apex[1],
+                                  apex_x_given=profiles.apex_given[0],
+                                  apex_y_given=profiles.apex_given[1])
     if until is not None:
         run = cut_force(run, rigid_start(run.force_all_t_s, run.segments, gap_m, viscosity,
                                          radius_m, stiffness, until, force_t.size))

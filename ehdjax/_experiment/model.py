@@ -16,6 +16,16 @@ import numpy as np
 PROFILE_COLUMNS = ("t_s", "r_um", "h_nm")
 
 
+#: Header of a line profile (a line through the apex, as an SFA's spectrometer slit
+#: sees it): time (s), position in the instrument's frame (um), film thickness (nm).
+LINE_COLUMNS = ("t_s", "x_um", "h_nm")
+
+
+#: Header of an image: time (s), position (x, y) in the instrument's frame (um), film
+#: thickness (nm).
+IMAGE_COLUMNS = ("t_s", "x_um", "y_um", "h_nm")
+
+
 #: Header of a force CSV: time (s), force on the sphere (N, repulsive positive).
 FORCE_COLUMNS = ("t_s", "F_N")
 
@@ -100,11 +110,40 @@ class Run:
     # taken off ``force_N`` (N, N/m, N s/m).
     baseline_terms: tuple = ()
     baseline_fixed: tuple = ()
+    # Profiles in the instrument's frame (``t_s,x_um,h_nm`` or ``t_s,x_um,y_um,h_nm``):
+    # each point's position (m; ``y_m`` empty for a line, both empty for ``r_um`` data),
+    # and the apex (m) the fit starts from, given (``apex_x_um``, ``apex_y_um``: held)
+    # or estimated from the earliest frame (fitted). ``r_m`` is then the distance from
+    # that apex.
+    x_m: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
+    y_m: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
+    apex_x_m: float = 0.0
+    apex_y_m: float = 0.0
+    apex_x_given: bool = True
+    apex_y_given: bool = True
 
     @property
     def has_profiles(self) -> bool:
         """Whether the run has measured profile points to compare against."""
         return self.t_s.size > 0
+
+    @property
+    def profile_kind(self) -> str:
+        """"radial" (``r_um`` data, or none), "line" (``x_um``) or "image" (``x_um``,
+        ``y_um``)."""
+        if self.x_m.size == 0:
+            return "radial"
+        return "image" if self.y_m.size else "line"
+
+    @property
+    def free_apex_axes(self) -> tuple:
+        """The apex coordinates the fit frees: 0 (x) and, for an image, 1 (y), unless
+        the file gives them."""
+        kind = self.profile_kind
+        if kind == "radial":
+            return ()
+        axes = (0,) if not self.apex_x_given else ()
+        return axes + ((1,) if kind == "image" and not self.apex_y_given else ())
 
     @property
     def has_force(self) -> bool:

@@ -1,5 +1,5 @@
-"""Estimates that start a fit from the data alone (numpy only): a run's undeformed gap
-h00 from its earliest profile, from a force curve through Reynolds' rigid law, or from
+"""Estimates that start a fit from the data alone (numpy only): the apex of profiles
+recorded in an instrument's frame, a run's undeformed gap h00 from its earliest profile, from a force curve through Reynolds' rigid law, or from
 an AFM approach whose baseline is unknown.
 
 They raise ``ValueError`` saying what is missing; the experiment reader adds the file.
@@ -35,6 +35,54 @@ def estimate_initial_gap(t_s: Any, r_m: Any, h_m: Any, radius_m: float) -> float
         raise ValueError(f"radius_m must be a positive number, got {radius_m!r}")
     first = t <= np.min(t) + _SAME_FRAME_S
     return float(np.mean(h[first] - r[first] ** 2 / (2.0 * radius_m)))
+
+
+def estimate_apex(t_s: Any, x_m: Any, h_m: Any, y_m: Any = None) -> tuple[float, float]:
+    """The apex (x_c, y_c) in m of profiles in an instrument's frame, from the earliest
+    frame (within 1e-9 s of ``min(t_s)``), where the gap is still the sphere's parabola.
+
+    A line (``y_m`` None): the least-squares symmetric parabola ``h = a + b (x - x_c)^2``,
+    linear in (1, x, x^2) as ``A + B x + C x^2``, so ``b = C`` and ``x_c = -B / (2 C)``;
+    y_c is 0. An image: the paraboloid of one curvature ``h = a + b ((x - x_c)^2 +
+    (y - y_c)^2)``, linear in (1, x, y, x^2 + y^2). Raises ``ValueError`` when the frame
+    holds too few points, does not curve upward (b <= 0: no minimum), or puts the apex
+    outside its own points (one side of the apex only).
+    """
+    t, x, h = (np.asarray(a, dtype=np.float64).ravel() for a in (t_s, x_m, h_m))
+    first = t <= np.min(t) + _SAME_FRAME_S
+    x, h = x[first], h[first]
+    # Centred and scaled columns, for the conditioning of the normal equations.
+    x0, scale = float(np.mean(x)), float(np.max(np.abs(x - np.mean(x)))) or 1.0
+    u = (x - x0) / scale
+    columns = [np.ones_like(u), u]
+    if y_m is not None:
+        y = np.asarray(y_m, dtype=np.float64).ravel()[first]
+        y0 = float(np.mean(y))
+        v = (y - y0) / scale
+        columns += [v, u * u + v * v]
+    else:
+        columns.append(u * u)
+    design = np.stack(columns, axis=1)
+    if h.size < design.shape[1] + 1:
+        raise ValueError(f"the earliest frame (t_s = {float(np.min(t)):g}) holds "
+                         f"{h.size} points: too few to place the apex")
+    coef = np.linalg.lstsq(design, h, rcond=None)[0]
+    curvature = float(coef[-1])
+    if not curvature > 0:
+        raise ValueError(f"the earliest frame (t_s = {float(np.min(t)):g}) does not bracket "
+                         "a minimum (its least-squares parabola curves downward or not at "
+                         "all), so its apex cannot be placed")
+    x_c = x0 - scale * float(coef[1]) / (2.0 * curvature)
+    y_c = 0.0 if y_m is None else y0 - scale * float(coef[2]) / (2.0 * curvature)
+    inside = np.min(x) <= x_c <= np.max(x)
+    if y_m is not None:
+        inside = inside and np.min(y) <= y_c <= np.max(y)
+    if not inside:
+        where = f"x = {x_c * 1e6:.4g} um" + ("" if y_m is None else f", y = {y_c * 1e6:.4g} um")
+        raise ValueError(f"the earliest frame (t_s = {float(np.min(t)):g}) puts the apex at "
+                         f"{where}, outside its own points: both sides of the apex must be "
+                         "measured")
+    return x_c, y_c
 
 
 def gap_from_force(t_s: np.ndarray, f_n: np.ndarray, velocity: float, viscosity: float,
