@@ -26,7 +26,7 @@ _EXPORTS = {
     # the one builder, and closed forms
     "FilmSpec": "_physics.parameters", "film": "_physics.parameters",
     "scene_of": "_physics.parameters",
-    "gap_at_points": "_physics.sampling",
+    "gap_at_points": "_physics.sampling", "gap_at_squared": "_physics.sampling",
     "rigid_gap": "_physics.reynolds", "rigid_forces": "_physics.reynolds",
     # many runs in one program, and the compiled-program cache
     "simulate_runs": "_numerics.batch", "bucket_length": "_numerics.batch",

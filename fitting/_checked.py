@@ -23,7 +23,7 @@ def _start_theta(layout: Layout, e_start, tau_start):
         theta.append(math.log(e_start))
     if layout.fit_tau:
         theta.append(tau_start or 0.0)
-    return np.asarray(theta + [0.0] * (len(layout.free_gap_runs)
+    return np.asarray(theta + [0.0] * (len(layout.free_gap_runs) + len(layout.free_apex)
                                        + len(layout.free_distance_runs)), dtype=float)
 
 

@@ -11,7 +11,9 @@ Three programs share one per-run residual function (``Model.jacobian``, ``.resid
 ``.losses``):
 - theta -> (loss, r, J), the Jacobian by forward mode (few parameters, many residuals);
   each run is differentiated only along the material parameters and its own h00 offset,
-  so R runs cost 3 tangents each, not 2 + R;
+  so R runs cost 3 tangents each, not 2 + R; its apex (line and image runs) moves only
+  where the solution is sampled, so its two columns are the derivative of the sampling
+  alone, at the solution already computed (no tangent through the solve);
 - theta -> (loss, r), no derivatives (the numerical check's refined grids);
 - (K, n_theta) thetas -> (K,) losses in one call (the start scans).
 Each is kept on disk as a ``jax.export`` artifact (``ehdjax.internal.program``) when a cache
@@ -32,7 +34,7 @@ import numpy as np
 
 import ehdjax as ej
 from ehdjax.internal import (MODEL_GAP_FLOOR_M, ExperimentError, FilmSpec,
-                             checks_without_callbacks, film, gap_at_points, scene_of)
+                             checks_without_callbacks, film, gap_at_squared, scene_of)
 from ehdjax.internal import experiment_grid as grid_for
 from ehdjax.internal import run_sampling as sampling_for
 
@@ -100,7 +102,10 @@ class Batch(NamedTuple):
     schedule: jax.Array  # (R, 2, S): segment durations (s), then velocities (m/s)
     times: jax.Array  # (R, T) s
     time_index: jax.Array  # (R, P)
-    r: jax.Array  # (R, P) m
+    # (R, P) m: each point's position from the run's start apex (``Run.apex_x_m``,
+    # ``apex_y_m``) in the instrument's frame; r data: x = r, y = 0 (its apex held at 0)
+    x: jax.Array
+    y: jax.Array
     h: jax.Array  # (R, P) m
     mask: jax.Array  # (R, P) 1 for real points, 0 for padding
     force_index: jax.Array  # (R, Q)
@@ -179,7 +184,10 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
         times=stack([t for t, _ in padded]),
         time_index=stack([pad(keep[s.time_index] if p else [], n_p, 0).astype(np.int64)
                           for s, (_, keep), p in zip(samplings, padded, profiled)]),
-        r=stack([pad(s.r_m if p else [], n_p) for s, p in zip(samplings, profiled)]),
+        x=stack([pad(_positions(run, s)[0] if p else [], n_p)
+                 for run, s, p in zip(runs, samplings, profiled)]),
+        y=stack([pad(_positions(run, s)[1] if p else [], n_p)
+                 for run, s, p in zip(runs, samplings, profiled)]),
         h=stack([pad(s.h_m, n_p) for s in samplings]),
         mask=stack([pad(np.ones(s.h_m.size), n_p) for s in samplings]),
         force_index=stack([pad(keep[s.force_index], n_q, 0).astype(np.int64)
@@ -189,6 +197,14 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
         baseline=stack([basis(run) for run in runs]),
         weights=np.asarray(weights, dtype=np.float64),
     )
+
+
+def _positions(run, sampling):
+    """(x, y) of a run's profile points (m) from its start apex; r data: (r, 0)."""
+    if run.profile_kind == "radial":
+        return sampling.r_m, np.zeros_like(sampling.r_m)
+    y = run.y_m - run.apex_y_m if run.y_m.size else np.zeros_like(run.x_m)
+    return run.x_m - run.apex_x_m, y
 
 
 class ResponseData(NamedTuple):
@@ -289,14 +305,15 @@ class Tolerance(NamedTuple):
 
 
 def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: Tolerance):
-    """``f(apparatus, log_e, tau, offset_nm, run, weights) -> (res (P + Q,), ok, fields)``
-    for one run: the profile residuals, then the force residuals, each in residual units;
-    ``fields`` the model itself, ``Fields`` (for plots; a program that does not return
-    them never computes them)."""
+    """``(solve, sample)`` for one run: ``solve(apparatus, log_e, tau, offset_nm, run)
+    -> Solution``, and ``sample(apparatus, sol, apex_um (2,), run, weights) -> (res
+    (P + Q,), ok, fields)``: the profile residuals (the model at r = |(x, y) - apex|),
+    then the force residuals, each in residual units; ``fields`` the model itself,
+    ``Fields`` (for plots; a program that does not return them never computes them)."""
     options = tolerance.options()
 
-    def f(app, log_e, tau, offset, run, weights):
-        h00, schedule, times, idx, r, h, mask, f_idx, force, f_mask, basis = run
+    def solve(app, log_e, tau, offset, run):
+        h00, schedule, times = run[:3]
         e = jnp.exp(log_e)
         row = [app.viscosity, app.radius, app.stiffness, h00 + 1e-9 * offset, e, app.poisson]
         if structure.layered:
@@ -304,15 +321,20 @@ def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: To
         if viscoelastic:
             row.append(tau * e)
         spec = FilmSpec(layer=structure.layered, kelvin_voigt=viscoelastic)
-        sol = ej.simulate(scene_of(spec, row, schedule), times, grid, options)
-        gaps = gap_at_points(sol, app.radius, idx, r)
+        return ej.simulate(scene_of(spec, row, schedule), times, grid, options)
+
+    def sample(app, sol, apex, run, weights):
+        _, _, _, idx, x, y, h, mask, f_idx, force, f_mask, basis = run
+        # The square of the distance from the apex: the gap is smooth in it (r = 0 too).
+        r2 = (x - 1e-6 * apex[0]) ** 2 + (y - 1e-6 * apex[1]) ** 2
+        gaps = gap_at_squared(sol, app.radius, idx, r2)
         res_f = (sol.force[f_idx] - force) * weights[1] * f_mask
         res = jnp.concatenate([(gaps - h) * weights[0] * mask,
                                res_f - basis @ (basis.T @ res_f)])
         ok = sol.status == 0
         return jnp.where(ok, res, jnp.nan), ok, Fields(gaps, sol.h[:, 0], sol.force, sol.valid)
 
-    return f
+    return solve, sample
 
 
 class Fields(NamedTuple):
@@ -344,9 +366,13 @@ def _residual_program(structure: Structure, layout: Layout, grid, options, spec)
     """``(evaluate, losses)``, plain functions of (theta, batch, apparatus, fixed, resp)
     with batch, apparatus and resp as tuples (what ``jax.export`` serialises); an empty
     batch (no time-domain run) or resp (no response run) contributes nothing."""
-    f = _run_residuals(structure, layout.viscoelastic, grid, options)
+    solve, sample = _run_residuals(structure, layout.viscoelastic, grid, options)
     g = None if spec is None else _response_residuals(
         structure, layout.viscoelastic, spec, bool(layout.free_distance_runs))
+
+    def one(app, log_e, tau, args, weights):
+        run, offset, apex = args[:-2], args[-2], args[-1]
+        return sample(app, solve(app, log_e, tau, offset, run), apex, run, weights)[:2]
 
     def residuals(theta, batch, app, fixed, resp):
         app = Apparatus(*app)
@@ -355,8 +381,8 @@ def _residual_program(structure: Structure, layout: Layout, grid, options, spec)
         if batch:
             batch = Batch(*batch)
             res, run_ok = jax.lax.map(
-                lambda a: f(app, log_e, tau, a[-1], a[:-1], batch.weights)[:2],
-                _per_run(batch) + (offsets,))
+                lambda a: one(app, log_e, tau, a, batch.weights),
+                _per_run(batch) + (offsets, layout.apex(theta)))
             parts.append(res.reshape(-1))
             ok = ok & jnp.all(run_ok)
         if g is not None:
@@ -377,13 +403,17 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec)
     """``evaluate(theta, batch, apparatus, fixed, resp) -> (loss, r, J, fields)``, the
     ``fields`` those of ``Fields``, each with a leading run axis (an empty tuple without
     time-domain runs): a plain tuple, as ``jax.export`` serialises it."""
-    f = _run_residuals(structure, layout.viscoelastic, grid, options)
+    solve, sample = _run_residuals(structure, layout.viscoelastic, grid, options)
     g = None if spec is None else _response_residuals(
         structure, layout.viscoelastic, spec, bool(layout.free_distance_runs))
     n_material, n_distance = layout.n_material, len(layout.free_distance_runs)
     onehot = np.zeros((layout.n_runs, len(layout.free_gap_runs)))
     for col, run_index in enumerate(layout.free_gap_runs):
         onehot[run_index, col] = 1.0
+    # (R, 2, n_apex): which column of theta each run's apex coordinate is
+    apex_onehot = np.zeros((layout.n_runs, 2, len(layout.free_apex)))
+    for col, (run_index, axis) in enumerate(layout.free_apex):
+        apex_onehot[run_index, axis, col] = 1.0
 
     def evaluate(theta, batch, app, fixed, resp):
         app = Apparatus(*app)
@@ -400,24 +430,31 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec)
             batch = Batch(*batch)
 
             def one(args):
-                run, offset = args[:-1], args[-1]
+                run, offset, apex = args[:-2], args[-2], args[-1]
 
                 def h(free, off):
                     log_e, tau = material(free)
-                    res, run_ok, fields = f(app, log_e, tau, off, run, batch.weights)
-                    return res, (res, run_ok, fields)
+                    sol = solve(app, log_e, tau, off, run)
+                    res, run_ok, fields = sample(app, sol, apex, run, batch.weights)
+                    return res, (res, run_ok, fields, sol)
 
-                (j_mat, j_off), (res, run_ok, fields) = jax.jacfwd(
+                (j_mat, j_off), (res, run_ok, fields, sol) = jax.jacfwd(
                     h, argnums=(0, 1), has_aux=True)(theta[:n_material], offset)
-                return res, run_ok, j_mat, j_off, fields
+                # The apex moves only where the (primal) solution is sampled.
+                j_apex = jax.jacfwd(lambda a: sample(app, sol, a, run, batch.weights)[0])(
+                    apex) if layout.free_apex else jnp.zeros(res.shape + (2,))
+                return res, run_ok, j_mat, j_off, j_apex, fields
 
-            res, run_ok, j_mat, j_off, fields = jax.lax.map(one, _per_run(batch) + (offsets,))
+            res, run_ok, j_mat, j_off, j_apex, fields = jax.lax.map(
+                one, _per_run(batch) + (offsets, layout.apex(theta)))
             # Material columns, then one h00 column per free run (zero for the others),
-            # then the response runs' distance offsets (no time-domain run has one).
+            # then each free apex coordinate's, then the response runs' distance offsets
+            # (no time-domain run has one).
             j_gap = j_off[:, :, None] * jnp.asarray(onehot)[:, None, :]
+            j_apex = jnp.einsum("rpa,rak->rpk", j_apex, jnp.asarray(apex_onehot))
             j_none = jnp.zeros(j_gap.shape[:2] + (n_distance,))
             res_parts.append(res.reshape(-1))
-            jac_parts.append(jnp.concatenate([j_mat, j_gap, j_none], axis=2)
+            jac_parts.append(jnp.concatenate([j_mat, j_gap, j_apex, j_none], axis=2)
                              .reshape(-1, theta.shape[0]))
             ok = ok & jnp.all(run_ok)
         if g is not None:

@@ -10,12 +10,16 @@ The parameter vector ``theta`` holds, in this order, what is free of:
   tau rather than eta_s because it is the time the film's dynamics depend on, nearly
   uncorrelated with E.
 - ``h00_offset_nm[run]``: each free run's starting gap, in nm from the loader's estimate.
+- ``apex_x_um[run]`` (and ``apex_y_um[run]`` for an image): each line or image run's
+  apex in the instrument's frame, in um from the loader's estimate (the earliest frame's
+  parabola); held where the file gives it.
 - ``distance_offset_nm[run]``: each response run's distance origin, in nm from the
   loader's estimate (the true mean gap is the recorded D minus the offset).
 
 Each parameter has a trust radius in its own scale (a factor e in E, a step of the larger
-of tau and the data's time scale in tau, 50 nm in h00), applied per component, so one
-stiff direction never freezes the others (half the smallest gap in a distance offset).
+of tau and the data's time scale in tau, 50 nm in h00, 2 um in an apex), applied per
+component, so one stiff direction never freezes the others (half the smallest gap in a
+distance offset).
 """
 
 from __future__ import annotations
@@ -28,6 +32,14 @@ import numpy as np
 
 # h00 may come down to this gap (nm) and no closer: the model stops at 1 nm anyway.
 _MIN_GAP_NM = 5.0
+# The largest step of an apex coordinate per iteration (um). The gap moves with the apex
+# as its slope, r/R (0 at the apex, 0.01 at r = 175 um for R = 17.5 mm): linear in the
+# apex as long as the step is small beside the scale on which that slope changes, the
+# dimple's rim (tens of um) and the spacing of the points (5-10 um for a camera). 2 um
+# is that, and still 10-50 standard errors of an apex placed by a few hundred points at
+# 1 nm of noise, and several times the start estimate's error (the earliest frame's
+# parabola): a start off by 10 um takes five steps.
+_APEX_STEP_UM = 2.0
 # log E stays inside 1 mPa .. 1e15 Pa: far outside any film, but finite.
 _LOG_E_RANGE = (math.log(1e-3), math.log(1e15))
 
@@ -47,6 +59,8 @@ class Layout(NamedTuple):
     n_runs: int
     free_distance_runs: tuple = ()  # response runs (their index among them) with a free D origin
     n_response_runs: int = 0
+    # (run, axis) of each free apex coordinate (axis 0: x, 1: y), after the h00 offsets
+    free_apex: tuple = ()
 
     @property
     def fit_tau(self) -> bool:
@@ -58,18 +72,39 @@ class Layout(NamedTuple):
 
     @property
     def size(self) -> int:
-        return self.n_material + len(self.free_gap_runs) + len(self.free_distance_runs)
+        return self.distance_start + len(self.free_distance_runs)
+
+    @property
+    def apex_start(self) -> int:
+        """Where the apex coordinates begin in theta (after the h00 offsets)."""
+        return self.n_material + len(self.free_gap_runs)
 
     @property
     def distance_start(self) -> int:
         """Where the distance offsets begin in theta (they come last)."""
-        return self.n_material + len(self.free_gap_runs)
+        return self.apex_start + len(self.free_apex)
 
     def names(self, run_names, response_names=()) -> list[str]:
         out = (["log_E"] if self.fit_e else []) + (["tau_s"] if self.fit_tau else [])
         return (out + [f"h00_offset_nm[{run_names[i]}]" for i in self.free_gap_runs]
+                + [f"apex_{'xy'[axis]}_um[{run_names[i]}]" for i, axis in self.free_apex]
                 + [f"distance_offset_nm[{response_names[i]}]"
                    for i in self.free_distance_runs])
+
+    def apex(self, theta):
+        """(n_runs, 2) each run's apex (x, y) in um from its start (0 where held); numpy
+        in, numpy out, else JAX."""
+        values = theta[self.apex_start:self.distance_start]
+        if isinstance(theta, np.ndarray):
+            out = np.zeros((self.n_runs, 2))
+            for k, (i, axis) in enumerate(self.free_apex):
+                out[i, axis] = values[k]
+            return out
+        out = jnp.zeros((self.n_runs, 2))
+        if not self.free_apex:
+            return out
+        rows, axes = (jnp.asarray(v) for v in zip(*self.free_apex))
+        return out.at[rows, axes].set(values)
 
     def distances(self, theta):
         """(n_response_runs,) each response run's distance offset in nm from its start
@@ -136,6 +171,12 @@ def bounds(layout: Layout, runs, response_runs=()) -> tuple[np.ndarray, np.ndarr
     for i in layout.free_gap_runs:
         lower.append(_MIN_GAP_NM - runs[i].initial_gap_m * 1e9)
         upper.append(np.inf)
+    for i, axis in layout.free_apex:  # the apex stays among the run's points
+        run = runs[i]
+        at = (run.x_m, run.y_m)[axis]
+        start = (run.apex_x_m, run.apex_y_m)[axis]
+        lower.append(float(np.min(at) - start) * 1e6)
+        upper.append(float(np.max(at) - start) * 1e6)
     for i in layout.free_distance_runs:
         run = response_runs[i]
         lower.append(-np.inf)
@@ -169,6 +210,7 @@ def trust_radius(layout: Layout, t_scale: float, response_runs=()):
         if layout.fit_tau:
             out.append(max(float(theta[layout.index("tau_s")]), t_scale))
         out += [50.0] * len(layout.free_gap_runs)  # nm
+        out += [_APEX_STEP_UM] * len(layout.free_apex)
         moved = theta[layout.distance_start:]
         out += [max(10.0, 0.5 * (gap - d)) for gap, d in zip(smallest, moved)]  # nm
         return np.asarray(out)

@@ -61,7 +61,7 @@ def write_plots(out: Path, experiment, result, predictions) -> None:
     profiled = [name for name in predictions if runs[name].has_profiles]
     forced = [name for name in predictions if runs[name].has_force]
     if profiled:
-        _plot_profiles(out, predictions, profiled)
+        _plot_profiles(out, predictions, profiled, runs, result)
     if forced:
         _plot_force(out, experiment, result, predictions, runs, forced)
     responses = [run for run in experiment.runs if run.has_response]
@@ -140,23 +140,41 @@ def _plot_response(out: Path, experiment, result, runs) -> None:
     fig.savefig(out / "response.png", dpi=110)
 
 
-def _plot_profiles(out: Path, predictions, names) -> None:
+def _profile_abscissa(run, result):
+    """Where a run's profile points are plotted (um), its label, and the fitted apex's x
+    (None for r data): a line's points at x in the instrument's frame, both sides of the
+    apex; an image's at the distance from the fitted apex; r data at r."""
+    kind = run.profile_kind
+    if kind == "radial":
+        return run.r_m * 1e6, "r (um)", None
+    apex = result.apex_um[run.name]
+    if kind == "line":
+        return run.x_m * 1e6, "x (um)", apex[0]
+    r = np.hypot(run.x_m * 1e6 - apex[0], run.y_m * 1e6 - apex[1])
+    return r, f"distance from the fitted apex ({apex[0]:.2f}, {apex[1]:.2f}) um", None
+
+
+def _plot_profiles(out: Path, predictions, names, runs, result) -> None:
     from matplotlib import colormaps
 
     n = len(names)
     fig, axes = figure(4.5 * n, 4, n)
     for ax, name in zip(axes, names):
         s, model = predictions[name].sampling, predictions[name].gaps
+        at, label, apex_x = _profile_abscissa(runs[name], result)
         picks = np.unique(np.linspace(0, s.times.size - 1, 6).astype(int))
         for k, i in enumerate(picks):
             sel = s.time_index == i
-            order = np.argsort(s.r_m[sel])
+            order = np.argsort(at[sel])
             color = colormaps["viridis"](k / max(1, len(picks) - 1))
-            ax.plot(s.r_m[sel] * 1e6, s.h_m[sel] * 1e9, ".", ms=3, color=color)
-            ax.plot(s.r_m[sel][order] * 1e6, model[sel][order] * 1e9, "-", color=color,
+            ax.plot(at[sel], s.h_m[sel] * 1e9, ".", ms=3, color=color)
+            ax.plot(at[sel][order], model[sel][order] * 1e9, "-", color=color,
                     label=f"{s.times[i]:.3g} s")
+        if apex_x is not None:  # the model is even about it: both sides are fitted
+            ax.axvline(apex_x, color="0.3", lw=0.8, ls="--",
+                       label=f"fitted apex x = {apex_x:.2f} um")
         ax.set_title(f"{name}: measured (dots) and fitted")
-        ax.set_xlabel("r (um)")
+        ax.set_xlabel(label)
         ax.set_ylabel("h (nm)")
         ax.legend(fontsize=7)
     fig.savefig(out / "profiles.png", dpi=110)
@@ -164,15 +182,16 @@ def _plot_profiles(out: Path, predictions, names) -> None:
     fig, axes = figure(4.5 * n, 4, n)
     for ax, name in zip(axes, names):
         s, model = predictions[name].sampling, predictions[name].gaps
+        at, label, _ = _profile_abscissa(runs[name], result)
         res = (model - s.h_m) * 1e9
         lim = max(1e-12, float(np.percentile(np.abs(res), 99)))
         # Edgeless squares: a residual map, drawn in 60 % of the time of outlined dots.
-        sc = ax.scatter(s.times[s.time_index], s.r_m * 1e6, c=res, s=6, cmap="RdBu_r",
+        sc = ax.scatter(s.times[s.time_index], at, c=res, s=6, cmap="RdBu_r",
                         vmin=-lim, vmax=lim, marker="s", linewidths=0)
         fig.colorbar(sc, ax=ax, label="model - measured (nm)")
         ax.set_title(f"{name}: residuals")
         ax.set_xlabel("t (s)")
-        ax.set_ylabel("r (um)")
+        ax.set_ylabel(label)
     fig.savefig(out / "residuals.png", dpi=110)
 
 
@@ -264,6 +283,14 @@ def write_report(result, payload, plots: bool = True) -> str:
                      f"{d[f'noise_{u}']:.4g} {_shown(u)} | "
                      f"{'unknown' if free is None else f'{free:.4g} {_shown(u)}'} | "
                      f"{'yes' if d['misfit'] else 'no'} |")
+    if result.apex_um:
+        lines += ["", "Apex of each line or image run in the instrument's frame (fitted "
+                      "unless the file holds it; r is the distance from it):", "",
+                  "| run | x (um) | y (um) |", "|---|---|---|"]
+        for name, xy in result.apex_um.items():
+            cells = [f"{v:.4f} +- {se:.2g}" if se else f"{v:.4f} (held)"
+                     for v, se in zip(xy, result.apex_stderr_um[name])]
+            lines.append(f"| {name} | " + " | ".join(cells + ["-"] * (2 - len(cells))) + " |")
     if result.baseline:
         lines += ["", "AFM baseline (recorded force = probe force + offset + slope x travel + "
                       "drag x drive velocity), eliminated exactly from the fit (variable "
@@ -358,6 +385,10 @@ def summary(result) -> str:
                  else "model-free noise unknown")
         lines.append(f"{name}: {d['points']} points, residual rms "
                      f"{d[f'residual_rms_{u}']:.3g} {_shown(u)}, {noise}")
+    for name, xy in result.apex_um.items():
+        lines.append(f"apex[{name}] = " + ", ".join(
+            f"{axis} {v:.3f} +- {se:.2g} um" if se else f"{axis} {v:.3f} um (held)"
+            for axis, v, se in zip("xy", xy, result.apex_stderr_um[name])) + tag)
     for name, d in result.distance_offset_nm.items():
         se = result.distance_offset_stderr_nm.get(name, 0.0)
         lines.append(f"distance offset[{name}] = {d:.3f} +- {se:.2g} nm{tag}" if se else

@@ -96,6 +96,10 @@ class FitResult:
     # and its standard error (0 where given or held).
     distance_offset_nm: dict = dataclasses.field(default_factory=dict)
     distance_offset_stderr_nm: dict = dataclasses.field(default_factory=dict)
+    # Per line or image run: its apex in the instrument's frame, [x] or [x, y] (um), and
+    # the standard errors (0 for a coordinate the file holds).
+    apex_um: dict = dataclasses.field(default_factory=dict)
+    apex_stderr_um: dict = dataclasses.field(default_factory=dict)
     # With ``fit(..., keep_prediction=True)``: {run name: ``RunPrediction``}, the model at
     # the headline optimum, for plots (not part of fit.json).
     prediction: dict | None = dataclasses.field(default=None, repr=False, compare=False)

@@ -116,6 +116,7 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
     for i, run in enumerate(ctx.response_runs):
         origin[run.name] = run.distance_offset_m * 1e9 + float(moved[i])
         origin_se[run.name] = float(se[free_origin[i]]) if i in free_origin else 0.0
+    apex, apex_se = _apexes(ctx, layout, m.theta, se)
     baseline, baseline_warnings = baselines(ctx, mf, cov, sigma2)
     warnings_.extend(baseline_warnings)
     data = _data.summaries(ctx.data, m.residuals, ctx.batch, ctx.n_response, sigma2)
@@ -169,7 +170,25 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
         loss_history=[float(x) for x in m.history], wall_time_s=0.0, timing_s={},
         settings=dataclasses.asdict(s), data=data, baseline=baseline,
         distance_offset_nm=origin, distance_offset_stderr_nm=origin_se,
+        apex_um=apex, apex_stderr_um=apex_se,
     )
+
+
+def _apexes(ctx: _Context, layout, theta, se) -> tuple[dict, dict]:
+    """Each line or image run's apex ([x] or [x, y], um, in the instrument's frame) and
+    its standard errors (0 where the file holds it)."""
+    moved = layout.apex(np.asarray(theta))
+    column = {key: layout.apex_start + k for k, key in enumerate(layout.free_apex)}
+    apex, apex_se = {}, {}
+    for i, run in enumerate(ctx.runs):
+        if run.profile_kind == "radial":
+            continue
+        axes = (0, 1) if run.profile_kind == "image" else (0,)
+        start = (run.apex_x_m * 1e6, run.apex_y_m * 1e6)
+        apex[run.name] = [start[a] + float(moved[i, a]) for a in axes]
+        apex_se[run.name] = [float(se[column[(i, a)]]) if (i, a) in column else 0.0
+                             for a in axes]
+    return apex, apex_se
 
 
 def _corrected(mf: ModelFit):
@@ -234,6 +253,8 @@ def _physical(mf: ModelFit, delta, ctx: _Context) -> dict:
         out["eta_s_Pa_s"] = e * d_tau + tau * e * d_le
     for col, i in enumerate(layout.free_gap_runs):
         out[f"h00_nm[{ctx.runs[i].name}]"] = float(delta[layout.n_material + col])
+    for col, (i, axis) in enumerate(layout.free_apex):
+        out[f"apex_{'xy'[axis]}_um[{ctx.runs[i].name}]"] = float(delta[layout.apex_start + col])
     for col, i in enumerate(layout.free_distance_runs):
         out[f"distance_offset_nm[{ctx.response_runs[i].name}]"] = float(
             delta[layout.distance_start + col])

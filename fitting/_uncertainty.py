@@ -48,8 +48,10 @@ def model_free_noise(runs) -> tuple[float, int] | None:
     for run in runs:
         if run.t_s.size == 0:
             continue
-        order = np.lexsort((run.r_m, run.t_s))
-        t, r, h = run.t_s[order], run.r_m[order] * 1e6, run.h_m[order] * 1e9
+        # Along the line itself for a line through the apex (both sides), else by r.
+        along = run.x_m if getattr(run, "profile_kind", "radial") == "line" else run.r_m
+        order = np.lexsort((along, run.t_s))
+        t, r, h = run.t_s[order], along[order] * 1e6, run.h_m[order] * 1e9
         starts = np.flatnonzero(np.r_[True, t[1:] != t[:-1]])
         ends = np.r_[starts[1:], t.size]
         for a, b in zip(starts, ends):

@@ -216,6 +216,8 @@ def _payload(result, path) -> dict:
         "baseline": result.baseline,
         "distance_offset_nm": result.distance_offset_nm,
         "distance_offset_nm_stderr": result.distance_offset_stderr_nm,
+        "apex_um": result.apex_um,
+        "apex_um_stderr": result.apex_stderr_um,
         "misfit": result.misfit,
         "grid_n": result.grid_n,
         "numerical_shift": result.numerical_shift,

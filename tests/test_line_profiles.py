@@ -1,0 +1,195 @@
+"""Profiles in an instrument's frame: a line through the apex (``t_s,x_um,h_nm``, an SFA's
+spectrometer slit) and an image (``t_s,x_um,y_um,h_nm``), the apex fitted per run.
+
+The data come from ``tests/data/make_instrument_data.py`` (cases ``line_scan``: two runs,
+apex at 11.4 and -23.7 um; ``image``: apex (52.3, -17.8) um), solved on 501 and 1001
+nodes to r_max = 40 sqrt(2 R h00) at rtol 1e-9 and extrapolated, never the fit's grid,
+and sampled at irregular camera positions on both sides of the apex. The CSVs are
+noise-free; the tests add the truth's recommended noise (1 nm, seeded) to a copy in
+tmp_path and require the truth within 3 standard errors (a 1-in-370 chance per
+parameter to fail by noise). One fit per case, shared by its tests; the first grid has
+61 nodes (the default is 81), as in tests/test_fit.py: the numerical check refines what
+it needs.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fitting
+from fitting._data import data_set
+from fitting._model import Layout, Model, Tolerance, fit_grid, make_batch
+
+DATA = Path(__file__).parent / "data" / "instrument"
+GRID_N = 61
+
+
+def _noisy_copy(case: str, folder: Path, seed: int = 0) -> tuple[Path, dict]:
+    """The case's files copied into ``folder`` with the truth's noise added to h_nm."""
+    truth = json.loads((DATA / case / "truth.json").read_text())
+    rng = np.random.default_rng(seed)
+    for path in (DATA / case).iterdir():
+        if path.suffix == ".csv":
+            lines = path.read_text().splitlines()
+            out = [lines[0]]
+            for line in lines[1:]:
+                *head, h = line.split(",")
+                noisy = float(h) + truth["noise_nm"] * rng.standard_normal()
+                out.append(",".join(head + [f"{noisy:.6f}"]))
+            (folder / path.name).write_text("\n".join(out) + "\n")
+        elif path.name == "experiment.toml":
+            shutil.copy(path, folder / path.name)
+    return folder / "experiment.toml", truth
+
+
+def _fit(case: str, folder: Path, **settings):
+    path, truth = _noisy_copy(case, folder)
+    experiment = fitting.load_experiment(path)
+    result = fitting.fit(experiment, fitting.FitSettings(grid_n=GRID_N, **settings),
+                         keep_prediction=True)
+    return experiment, result, truth
+
+
+def _within(value, truth, stderr, limit=3.0):
+    assert stderr > 0 and abs(value - truth) < limit * stderr, (value, truth, stderr)
+
+
+@pytest.fixture(scope="module")
+def line_fit(tmp_path_factory):
+    return _fit("line_scan", tmp_path_factory.mktemp("line_scan"))
+
+
+@pytest.fixture(scope="module")
+def image_fit(tmp_path_factory):
+    return _fit("image", tmp_path_factory.mktemp("image"), model="elastic")
+
+
+def test_line_scan_recovers_the_film_h00_and_each_apex(line_fit):
+    experiment, result, truth = line_fit
+    assert result.valid and result.numerical_check_passed, result.warnings
+    assert result.model == "kelvin-voigt"
+    _within(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)
+    _within(result.solid_viscosity_Pa_s, truth["eta_s_Pa_s"],
+            result.solid_viscosity_stderr_Pa_s)
+    for run, h00 in truth["h00_nm"].items():
+        _within(result.initial_gap_nm[run], h00, result.initial_gap_stderr_nm[run])
+    for run, x_c in truth["apex_x_um"].items():
+        (x,), (se,) = result.apex_um[run], result.apex_stderr_um[run]
+        _within(x, x_c, se)
+    # every nuisance parameter is reported, and its numerical shift
+    assert [n for n in result.parameter_names if n.startswith("apex")] == [
+        "apex_x_um[run0]", "apex_x_um[run1]"]
+    assert "apex_x_um[run0]" in result.numerical_shift
+    assert result.residual_rms_nm == pytest.approx(truth["noise_nm"], rel=0.1)
+    # the noise estimated without the model, along x (both sides), finds the 1 nm added
+    assert result.noise_model_free_nm == pytest.approx(truth["noise_nm"], rel=0.15)
+
+
+def test_line_scan_report_and_plots(line_fit, tmp_path):
+    experiment, result, truth = line_fit
+    from fitting._report import summary, write_plots, write_report
+    from fitting.cli import _payload
+
+    payload = _payload(result, experiment.path)
+    assert set(payload["apex_um"]) == {"run0", "run1"}
+    assert len(payload["apex_um"]["run0"]) == len(payload["apex_um_stderr"]["run0"]) == 1
+    text = summary(result)
+    assert "apex[run0] = x " in text and "apex[run1] = x " in text
+    assert "| run0 |" in write_report(result, payload)
+    write_plots(tmp_path, experiment, result, result.prediction)
+    assert (tmp_path / "profiles.png").stat().st_size > 0
+
+
+def test_image_recovers_the_film_h00_and_the_apex(image_fit):
+    experiment, result, truth = image_fit
+    assert result.valid and result.numerical_check_passed, result.warnings
+    _within(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)
+    _within(result.initial_gap_nm["run0"], truth["h00_nm"]["run0"],
+            result.initial_gap_stderr_nm["run0"])
+    (x, y), (sx, sy) = result.apex_um["run0"], result.apex_stderr_um["run0"]
+    _within(x, truth["apex_x_um"]["run0"], sx)
+    _within(y, truth["apex_y_um"]["run0"], sy)
+
+
+def test_apex_columns_of_the_jacobian_match_finite_differences(image_fit):
+    # The apex moves only the sampling: its columns are the derivative of the sampling at
+    # the solution (no tangent through the solve). Checked against central differences,
+    # with one run's apex placed exactly on a measured point (r = 0 there: the gap is
+    # smooth in r^2, so the derivative is finite and right). The image fit's elastic
+    # program is reused (the same layout, grid and shapes).
+    experiment = fitting.load_experiment(DATA / "image" / "experiment.toml")
+    runs = list(experiment.runs)
+    batch = make_batch(runs, data_set(runs, None, None).weights())
+    layout = Layout(True, False, "fixed_tau", (0,), 1, (), 0, ((0, 0), (0, 1)))
+    model = Model(experiment, layout, batch, (0.0, 0.0), fit_grid(experiment, runs, GRID_N),
+                  Tolerance(1e-6))
+    run = runs[0]
+    on_point = (run.x_m[5] - run.apex_x_m) * 1e6, (run.y_m[5] - run.apex_y_m) * 1e6
+    for apex in ((0.3, -0.2), on_point):
+        theta = np.array([np.log(1e6), 0.0, *apex])
+        _, res, jac = model.jacobian(theta)
+        assert np.all(np.isfinite(jac))
+        for k in (2, 3):
+            step = np.zeros_like(theta)
+            step[k] = 1e-4
+            fd = (model.jacobian(theta + step)[1] - model.jacobian(theta - step)[1]) / 2e-4
+            scale = np.max(np.abs(jac[:, k]))
+            assert scale > 1.0  # nm per um: the apex matters
+            np.testing.assert_allclose(jac[:, k], fd, atol=1e-5 * scale)
+
+
+def _experiment_file(folder: Path, run_lines: list[str], csv_text: str) -> Path:
+    (folder / "p.csv").write_text(csv_text)
+    toml = ["[fluid]", "viscosity_Pa_s = 0.2", "[sphere]", "radius_m = 0.0175", "[spring]",
+            "stiffness_N_per_m = 165.3", "[film]", "poisson_ratio = 0.5", "[[run]]",
+            "velocity_nm_per_s = 137.0", 'profiles = "p.csv"'] + run_lines
+    path = folder / "experiment.toml"
+    path.write_text("\n".join(toml) + "\n")
+    return path
+
+
+def _line_csv(x_c=11.4, header="t_s,x_um,h_nm") -> str:
+    x = np.arange(-100.0, 101.0, 10.0) + x_c + 0.5
+    rows = [f"{t:g},{xx:.3f},{2500 + (xx - x_c) ** 2 / 0.035 * 1e-3:.4f}"
+            for t in (0.0, 2.0) for xx in x]
+    return header + "\n" + "\n".join(rows) + "\n"
+
+
+def test_line_apex_estimated_or_held_by_the_key(tmp_path):
+    run = fitting.load_experiment(_experiment_file(tmp_path, [], _line_csv())).runs[0]
+    assert run.profile_kind == "line" and run.free_apex_axes == (0,)
+    assert run.apex_x_m * 1e6 == pytest.approx(11.4, abs=1e-6)
+    assert run.initial_gap_m * 1e9 == pytest.approx(2500.0, abs=1e-3)
+    np.testing.assert_allclose(run.r_m, np.abs(run.x_m - run.apex_x_m))
+    held = fitting.load_experiment(_experiment_file(tmp_path, ["apex_x_um = 11.0"],
+                                                    _line_csv())).runs[0]
+    assert held.free_apex_axes == () and held.apex_x_m == pytest.approx(11e-6)
+
+
+@pytest.mark.parametrize("lines, csv, words", [
+    (['apex_x_um = "a"'], _line_csv(), ["experiment.toml", "apex_x_um", "'a'"]),
+    (["apex_y_um = 3.0"], _line_csv(), ["experiment.toml", "apex_y_um", "line"]),
+    (["apex_x_um = 3.0"], "t_s,r_um,h_nm\n0,0,2500\n0,10,2503\n1,0,2490\n",
+     ["experiment.toml", "apex_x_um", "r_um"]),
+    ([], _line_csv(header="t_s,x_um,y_nm"), ["p.csv", "h_nm", "y_nm"]),
+])
+def test_bad_line_inputs_are_refused_naming_file_and_key(tmp_path, lines, csv, words):
+    path = _experiment_file(tmp_path, lines, csv)
+    with pytest.raises(fitting.ExperimentError) as err:
+        fitting.load_experiment(path)
+    message = str(err.value)
+    assert "\n" not in message
+    for word in words:
+        assert word in message, (word, message)
+
+
+def test_a_frame_without_a_minimum_is_refused(tmp_path):
+    rows = [f"0,{x:g},{3000 - 0.01 * x * x:.4f}" for x in range(-50, 51, 10)]
+    path = _experiment_file(tmp_path, [], "t_s,x_um,h_nm\n" + "\n".join(rows) + "\n1,0,2900\n")
+    with pytest.raises(fitting.ExperimentError, match=r"p\.csv.*does not bracket a minimum"):
+        fitting.load_experiment(path)
