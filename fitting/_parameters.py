@@ -36,9 +36,9 @@ _MIN_GAP_NM = 5.0
 # as its slope, r/R (0 at the apex, 0.01 at r = 175 um for R = 17.5 mm): linear in the
 # apex as long as the step is small beside the scale on which that slope changes, the
 # dimple's rim (tens of um) and the spacing of the points (5-10 um for a camera). 2 um
-# is that, and still 10-50 standard errors of an apex placed by a few hundred points at
-# 1 nm of noise, and several times the start estimate's error (the earliest frame's
-# parabola): a start off by 10 um takes five steps.
+# is that, and still far beyond the standard error of an apex placed by a thousand points
+# at 1 nm of noise (0.006-0.009 um in tests/test_line_profiles.py) and beyond the start
+# estimate's error (the earliest frame's parabola): a start off by 10 um takes five steps.
 _APEX_STEP_UM = 2.0
 # log E stays inside 1 mPa .. 1e15 Pa: far outside any film, but finite.
 _LOG_E_RANGE = (math.log(1e-3), math.log(1e15))

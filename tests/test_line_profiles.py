@@ -56,6 +56,8 @@ def _fit(case: str, folder: Path, **settings):
 
 
 def _within(value, truth, stderr, limit=3.0):
+    print(f"fitted {value:.6g} +- {stderr:.2g}, truth {truth:.6g}: "
+          f"{(value - truth) / stderr:+.2f} standard errors")
     assert stderr > 0 and abs(value - truth) < limit * stderr, (value, truth, stderr)
 
 
@@ -119,9 +121,10 @@ def test_image_recovers_the_film_h00_and_the_apex(image_fit):
 def test_apex_columns_of_the_jacobian_match_finite_differences(image_fit):
     # The apex moves only the sampling: its columns are the derivative of the sampling at
     # the solution (no tangent through the solve). Checked against central differences,
-    # with one run's apex placed exactly on a measured point (r = 0 there: the gap is
-    # smooth in r^2, so the derivative is finite and right). The image fit's elastic
-    # program is reused (the same layout, grid and shapes).
+    # with the apex placed exactly on a measured point (r = 0 there: sqrt is never
+    # differentiated at 0, the derivative is finite and the symmetric one, 0, as a
+    # central difference gives). The image fit's elastic program is reused (the same
+    # layout, grid and shapes).
     experiment = fitting.load_experiment(DATA / "image" / "experiment.toml")
     runs = list(experiment.runs)
     batch = make_batch(runs, data_set(runs, None, None).weights())
@@ -129,7 +132,7 @@ def test_apex_columns_of_the_jacobian_match_finite_differences(image_fit):
     model = Model(experiment, layout, batch, (0.0, 0.0), fit_grid(experiment, runs, GRID_N),
                   Tolerance(1e-6))
     run = runs[0]
-    on_point = (run.x_m[5] - run.apex_x_m) * 1e6, (run.y_m[5] - run.apex_y_m) * 1e6
+    on_point = (_exactly(run.x_m[5] - run.apex_x_m), _exactly(run.y_m[5] - run.apex_y_m))
     for apex in ((0.3, -0.2), on_point):
         theta = np.array([np.log(1e6), 0.0, *apex])
         _, res, jac = model.jacobian(theta)
@@ -141,6 +144,17 @@ def test_apex_columns_of_the_jacobian_match_finite_differences(image_fit):
             scale = np.max(np.abs(jac[:, k]))
             assert scale > 1.0  # nm per um: the apex matters
             np.testing.assert_allclose(jac[:, k], fd, atol=1e-5 * scale)
+
+
+def _exactly(offset_m: float) -> float:
+    """An apex offset (um) that the program's ``1e-6 * apex`` turns into ``offset_m``
+    exactly, so that the point's distance from the apex is exactly 0."""
+    um = offset_m * 1e6
+    for _ in range(64):
+        if 1e-6 * um == offset_m:
+            return um
+        um = np.nextafter(um, np.inf if 1e-6 * um < offset_m else -np.inf)
+    raise AssertionError(offset_m)
 
 
 def _experiment_file(folder: Path, run_lines: list[str], csv_text: str) -> Path:
