@@ -34,3 +34,21 @@ def gap_at_points(sol, radius, time_index, r_points, xp=None):
     lam = (r_points - r_nodes[j]) / (r_nodes[j + 1] - r_nodes[j])
     w = (1.0 - lam) * sol.w[time_index, j] + lam * sol.w[time_index, j + 1]
     return sol.x0[time_index] + r_points**2 / (2.0 * radius) + w
+
+
+def gap_at_squared(sol, radius, time_index, r2_points, xp=None):
+    """``gap_at_points`` at squared radii ``r2_points`` (P,) m^2 (for r = |(x, y) - apex|
+    formed from an apex the fit moves): the parabola exact in r^2, w linear in r, the same
+    numbers as ``gap_at_points`` (sqrt(r^2) is r exactly). Differentiable everywhere:
+    sqrt is taken only of positive squares (the double-where, so the branch not taken
+    gives no NaN tangent), and at r = 0 itself the derivative of r is 0, the symmetric
+    one (that of a central difference)."""
+    if xp is None:
+        import jax.numpy as xp
+    positive = r2_points > 0
+    r_points = xp.where(positive, xp.sqrt(xp.where(positive, r2_points, 1.0)), 0.0)
+    r_nodes = sol.r
+    j = xp.clip(xp.searchsorted(r_nodes, r_points, side="right") - 1, 0, r_nodes.shape[0] - 2)
+    lam = (r_points - r_nodes[j]) / (r_nodes[j + 1] - r_nodes[j])
+    w = (1.0 - lam) * sol.w[time_index, j] + lam * sol.w[time_index, j + 1]
+    return sol.x0[time_index] + r2_points / (2.0 * radius) + w
