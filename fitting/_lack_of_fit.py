@@ -39,8 +39,8 @@ def series_of(batch, response) -> dict:
         runs = np.broadcast_to(np.arange(n_runs)[:, None], mask.shape)
         if mask.any():
             frames = np.asarray(batch.time_index)
-            out["profiles"] = (runs[mask] * (frames.max() + 1) + frames[mask],
-                               np.asarray(batch.r)[mask])
+            radius = np.hypot(np.asarray(batch.x), np.asarray(batch.y))  # from the start apex
+            out["profiles"] = (runs[mask] * (frames.max() + 1) + frames[mask], radius[mask])
         f_mask = np.asarray(batch.force_mask) > 0
         if f_mask.any():
             times = np.take_along_axis(np.asarray(batch.times), np.asarray(batch.force_index),

@@ -59,7 +59,11 @@ def test_response_fit_reports_its_data_type_and_noise(response_fit):
     assert set(result.data) == {"response"} and entry["points"] == 2 * 288
     assert entry["residual_rms_N_per_m"] == pytest.approx(sigma, rel=0.2)
     assert entry["noise_model_free_N_per_m"] == pytest.approx(sigma, rel=0.3)
-    assert result.initial_gap_nm == {} and result.parameter_names == ["log_E", "tau_s"]
+    # D was recorded from the hydrodynamic origin: the origin, fitted by default, finds 0
+    assert result.initial_gap_nm == {} and result.parameter_names == [
+        "log_E", "tau_s", "distance_offset_nm[g]"]
+    offset, se = result.distance_offset_nm["g"], result.distance_offset_stderr_nm["g"]
+    assert se > 0 and abs(offset) < 3 * se, (offset, se)
 
 
 def test_joint_residuals_are_the_time_domain_then_the_response_ones():
