@@ -159,12 +159,14 @@ def split(residuals, batch, n_response: int) -> dict:
 
 
 def summaries(data: DataSet, residuals, batch, n_response: int, sigma2: float,
-              jacobian=None, series=None) -> dict:
+              jacobian=None, series=None, structure_is_misfit: bool = True) -> dict:
     """Per type: points, the fit's noise, the model-free noise, the residual rms (each in
     the type's unit), the smooth-structure test of its residuals (with the fit's
     ``jacobian`` and the types' ``series``, ``_lack_of_fit.series_of``) and whether either
     says misfit: residuals far above the model-free noise, or structure the model leaves
-    (p below ``MISFIT_ALPHA``)."""
+    (p below ``MISFIT_ALPHA``). ``structure_is_misfit`` False: the test is reported but
+    decides nothing (residuals not corrected for the fit grid's error carry that error's
+    smooth structure)."""
     from ._lack_of_fit import MISFIT_ALPHA, baseline_span, lack_of_fit
 
     parts = split(residuals, batch, n_response)
@@ -178,7 +180,8 @@ def summaries(data: DataSet, residuals, batch, n_response: int, sigma2: float,
         if series is not None and t.name in series and t.name in rows and r.size:
             span = baseline_span(batch) if t.name == "force" else None
             test = lack_of_fit(r, rows[t.name], *series[t.name], span=span)
-        structured = test is not None and test["p_value"] < MISFIT_ALPHA
+        structured = (structure_is_misfit and test is not None
+                      and test["p_value"] < MISFIT_ALPHA)
         above = misfit(t, rms)
         entry = {"points": t.points, f"noise_{t.unit}": math.sqrt(sigma2) * to_unit,
                  f"noise_model_free_{t.unit}": t.noise_model_free,

@@ -119,8 +119,18 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
     apex, apex_se = _apexes(ctx, layout, m.theta, se)
     baseline, baseline_warnings = baselines(ctx, mf, cov, sigma2)
     warnings_.extend(baseline_warnings)
+    # Without the numerical check the residuals keep the fit grid's own error, smooth
+    # along every series: the structure test is then reported, not decisive.
     data = _data.summaries(ctx.data, m.residuals, ctx.batch, ctx.n_response, sigma2,
-                           m.jacobian, ctx.series)
+                           m.jacobian, ctx.series, structure_is_misfit=s.numerical_check)
+    if not s.numerical_check:
+        for name, entry in data.items():
+            test = entry["lack_of_fit"]
+            if test is not None and test["p_value"] < 1e-3:
+                warnings_.append(
+                    f"{name} residuals keep smooth structure (p = {test['p_value']:.2g}); "
+                    "with the numerical check skipped, the fit grid's own error may be it: "
+                    "rerun without --no-numerical-check to tell")
     misfit = any(entry["misfit"] for entry in data.values())
     chi2 = _data.chi2_per_point(ctx.data, m.residuals, ctx.batch, ctx.n_response)
     for t in ctx.data.types:
