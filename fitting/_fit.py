@@ -124,8 +124,10 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache,
     free_runs = tuple(i for i, run in enumerate(runs)
                       if (free_gap if free_gap is not None else not run.initial_gap_given))
     free_origins = _free_origins(experiment, response_runs, ctx)
-    # Each line or image run's apex, unless its file holds it (``Run.free_apex_axes``).
-    free_apex = tuple((i, axis) for i, run in enumerate(runs) for axis in run.free_apex_axes)
+    # Each line or image run's apex, unless its file holds it (``Run.free_apex_axes``);
+    # with ``apex = "per_frame"`` each frame's (``Run.apex_starts_m``).
+    free_apex = tuple((i, axis, frame) for i, run in enumerate(runs)
+                      for frame in range(len(run.apex_starts_m)) for axis in run.free_apex_axes)
     elastic_layout = Layout(settings.fit_young_modulus, False, "fixed_tau", free_runs,
                             len(runs), free_origins, len(response_runs), free_apex)
     viscous = settings.model != "elastic"

@@ -13,7 +13,10 @@ Three programs share one per-run residual function (``Model.jacobian``, ``.resid
   each run is differentiated only along the material parameters and its own h00 offset,
   so R runs cost 3 tangents each, not 2 + R; its apex (line and image runs) moves only
   where the solution is sampled, so its two columns are the derivative of the sampling
-  alone, at the solution already computed (no tangent through the solve);
+  alone, at the solution already computed (no tangent through the solve); an apex per
+  frame (``apex = "per_frame"``) moves only its own frame's points, so two tangents of
+  the sampling still give every frame's columns (each point's derivative along its own
+  apex, scattered to its frame's column);
 - theta -> (loss, r), no derivatives (the numerical check's refined grids);
 - (K, n_theta) thetas -> (K,) losses in one call (the start scans).
 Each is kept on disk as a ``jax.export`` artifact (``ehdjax.internal.program``) when a cache
@@ -103,9 +106,11 @@ class Batch(NamedTuple):
     times: jax.Array  # (R, T) s
     time_index: jax.Array  # (R, P)
     # (R, P) m: each point's position from the run's start apex (``Run.apex_x_m``,
-    # ``apex_y_m``) in the instrument's frame; r data: x = r, y = 0 (its apex held at 0)
+    # ``apex_y_m``; per frame its own frame's, ``Run.apex_starts_m``) in the instrument's
+    # frame; r data: x = r, y = 0 (its apex held at 0)
     x: jax.Array
     y: jax.Array
+    frame: jax.Array  # (R, P) int: each point's apex slot (``Run.apex_frame_index``)
     h: jax.Array  # (R, P) m
     mask: jax.Array  # (R, P) 1 for real points, 0 for padding
     force_index: jax.Array  # (R, Q)
@@ -136,6 +141,10 @@ class Batch(NamedTuple):
         """The same runs with no baseline projected out: the residuals of the probe's
         force itself (what the baseline's coefficients are computed from)."""
         return self._replace(baseline=np.zeros_like(np.asarray(self.baseline)))
+
+
+# Where each point's apex slot lies in a run's fields (``_per_run``).
+_FRAME = Batch._fields.index("frame")
 
 
 def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
@@ -188,6 +197,8 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
                  for run, s, p in zip(runs, samplings, profiled)]),
         y=stack([pad(_positions(run, s)[1] if p else [], n_p)
                  for run, s, p in zip(runs, samplings, profiled)]),
+        frame=stack([pad(run.apex_frame_index if p else [], n_p, 0).astype(np.int64)
+                     for run, p in zip(runs, profiled)]),
         h=stack([pad(s.h_m, n_p) for s in samplings]),
         mask=stack([pad(np.ones(s.h_m.size), n_p) for s in samplings]),
         force_index=stack([pad(keep[s.force_index], n_q, 0).astype(np.int64)
@@ -200,11 +211,13 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
 
 
 def _positions(run, sampling):
-    """(x, y) of a run's profile points (m) from its start apex; r data: (r, 0)."""
+    """(x, y) of a run's profile points (m) from its start apex (per frame, its frame's);
+    r data: (r, 0)."""
     if run.profile_kind == "radial":
         return sampling.r_m, np.zeros_like(sampling.r_m)
-    y = run.y_m - run.apex_y_m if run.y_m.size else np.zeros_like(run.x_m)
-    return run.x_m - run.apex_x_m, y
+    start = run.apex_starts_m[run.apex_frame_index]
+    y = run.y_m - start[:, 1] if run.y_m.size else np.zeros_like(run.x_m)
+    return run.x_m - start[:, 0], y
 
 
 class ResponseData(NamedTuple):
@@ -306,8 +319,9 @@ class Tolerance(NamedTuple):
 
 def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: Tolerance):
     """``(solve, sample)`` for one run: ``solve(apparatus, log_e, tau, offset_nm, run)
-    -> Solution``, and ``sample(apparatus, sol, apex_um (2,), run, weights) -> (res
-    (P + Q,), ok, fields)``: the profile residuals (the model at r = |(x, y) - apex|),
+    -> Solution``, and ``sample(apparatus, sol, apex_um (P, 2), run, weights) -> (res
+    (P + Q,), ok, fields)``: the profile residuals (the model at r = |(x, y) - apex|,
+    each point's apex its own: ``apex_um[frame]`` of the run's (F, 2) slots),
     then the force residuals, each in residual units; ``fields`` the model itself,
     ``Fields`` (for plots; a program that does not return them never computes them)."""
     options = tolerance.options()
@@ -324,9 +338,9 @@ def _run_residuals(structure: Structure, viscoelastic: bool, grid, tolerance: To
         return ej.simulate(scene_of(spec, row, schedule), times, grid, options)
 
     def sample(app, sol, apex, run, weights):
-        _, _, _, idx, x, y, h, mask, f_idx, force, f_mask, basis = run
+        _, _, _, idx, x, y, _, h, mask, f_idx, force, f_mask, basis = run
         # The square of the distance from the apex: the gap is smooth in it (r = 0 too).
-        r2 = (x - 1e-6 * apex[0]) ** 2 + (y - 1e-6 * apex[1]) ** 2
+        r2 = (x - 1e-6 * apex[:, 0]) ** 2 + (y - 1e-6 * apex[:, 1]) ** 2
         gaps = gap_at_squared(sol, app.radius, idx, r2)
         res_f = (sol.force[f_idx] - force) * weights[1] * f_mask
         res = jnp.concatenate([(gaps - h) * weights[0] * mask,
@@ -372,7 +386,8 @@ def _residual_program(structure: Structure, layout: Layout, grid, options, spec)
 
     def one(app, log_e, tau, args, weights):
         run, offset, apex = args[:-2], args[-2], args[-1]
-        return sample(app, solve(app, log_e, tau, offset, run), apex, run, weights)[:2]
+        sol = solve(app, log_e, tau, offset, run)
+        return sample(app, sol, apex[run[_FRAME]], run, weights)[:2]
 
     def residuals(theta, batch, app, fixed, resp):
         app = Apparatus(*app)
@@ -410,10 +425,12 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec)
     onehot = np.zeros((layout.n_runs, len(layout.free_gap_runs)))
     for col, run_index in enumerate(layout.free_gap_runs):
         onehot[run_index, col] = 1.0
-    # (R, 2, n_apex): which column of theta each run's apex coordinate is
-    apex_onehot = np.zeros((layout.n_runs, 2, len(layout.free_apex)))
-    for col, (run_index, axis) in enumerate(layout.free_apex):
-        apex_onehot[run_index, axis, col] = 1.0
+    # (R, 2, F): which column of the apex block each run's apex coordinate in each slot
+    # is (-1: held)
+    n_apex = len(layout.free_apex)
+    apex_column = np.full((layout.n_runs, 2, layout.n_apex_frames), -1, dtype=np.int64)
+    for col, (run_index, axis, frame) in enumerate(layout.free_apex):
+        apex_column[run_index, axis, frame] = col
 
     def evaluate(theta, batch, app, fixed, resp):
         app = Apparatus(*app)
@@ -430,28 +447,39 @@ def _jacobian_program(structure: Structure, layout: Layout, grid, options, spec)
             batch = Batch(*batch)
 
             def one(args):
-                run, offset, apex = args[:-2], args[-2], args[-1]
+                run, offset, apex, columns = args[:-3], args[-3], args[-2], args[-1]
+                at = apex[run[_FRAME]]  # (P, 2): each point's own apex
 
                 def h(free, off):
                     log_e, tau = material(free)
                     sol = solve(app, log_e, tau, off, run)
-                    res, run_ok, fields = sample(app, sol, apex, run, batch.weights)
+                    res, run_ok, fields = sample(app, sol, at, run, batch.weights)
                     return res, (res, run_ok, fields, sol)
 
                 (j_mat, j_off), (res, run_ok, fields, sol) = jax.jacfwd(
                     h, argnums=(0, 1), has_aux=True)(theta[:n_material], offset)
-                # The apex moves only where the (primal) solution is sampled.
-                j_apex = jax.jacfwd(lambda a: sample(app, sol, a, run, batch.weights)[0])(
-                    apex) if layout.free_apex else jnp.zeros(res.shape + (2,))
+                if not n_apex:
+                    return res, run_ok, j_mat, j_off, jnp.zeros(res.shape + (0,)), fields
+                # The apex moves only where the (primal) solution is sampled, and each
+                # point only with its own apex: one shift of every point's apex along x
+                # (then y) gives each point's derivative along its own (P + Q, 2), which
+                # goes to its frame's column (force rows: 0).
+                d = jax.jacfwd(lambda shift: sample(app, sol, at + shift, run,
+                                                    batch.weights)[0])(jnp.zeros(2))
+                n_q = res.shape[0] - at.shape[0]
+                slot = jnp.concatenate([run[_FRAME], jnp.zeros(n_q, dtype=run[_FRAME].dtype)])
+                col = columns[:, slot]  # (2, P + Q)
+                hit = col[:, :, None] == jnp.arange(n_apex)  # (2, P + Q, n_apex)
+                j_apex = jnp.einsum("pa,apk->pk", d, hit.astype(d.dtype))
                 return res, run_ok, j_mat, j_off, j_apex, fields
 
             res, run_ok, j_mat, j_off, j_apex, fields = jax.lax.map(
-                one, _per_run(batch) + (offsets, layout.apex(theta)))
+                one, _per_run(batch) + (offsets, layout.apex(theta),
+                                        jnp.asarray(apex_column)))
             # Material columns, then one h00 column per free run (zero for the others),
             # then each free apex coordinate's, then the response runs' distance offsets
             # (no time-domain run has one).
             j_gap = j_off[:, :, None] * jnp.asarray(onehot)[:, None, :]
-            j_apex = jnp.einsum("rpa,rak->rpk", j_apex, jnp.asarray(apex_onehot))
             j_none = jnp.zeros(j_gap.shape[:2] + (n_distance,))
             res_parts.append(res.reshape(-1))
             jac_parts.append(jnp.concatenate([j_mat, j_gap, j_apex, j_none], axis=2)

@@ -12,12 +12,13 @@ The parameter vector ``theta`` holds, in this order, what is free of:
 - ``h00_offset_nm[run]``: each free run's starting gap, in nm from the loader's estimate.
 - ``apex_x_um[run]`` (and ``apex_y_um[run]`` for an image): each line or image run's
   apex in the instrument's frame, in um from the loader's estimate (the earliest frame's
-  parabola); held where the file gives it.
+  parabola); held where the file gives it. With ``apex = "per_frame"`` one per frame,
+  ``apex_x_um[run, frame k]`` (``apex_y_um[...]``), each from its own frame's estimate.
 - ``distance_offset_nm[run]``: each response run's distance origin, in nm from the
   loader's estimate (the true mean gap is the recorded D minus the offset).
 
 Each parameter has a trust radius in its own scale (a factor e in E, a step of the larger
-of tau and the data's time scale in tau, 50 nm in h00, 2 um in an apex), applied per
+of tau and the data's time scale in tau, 50 nm in h00, 2 um in an apex, per frame too), applied per
 component, so one stiff direction never freezes the others (half the smallest gap in a
 distance offset).
 """
@@ -59,7 +60,8 @@ class Layout(NamedTuple):
     n_runs: int
     free_distance_runs: tuple = ()  # response runs (their index among them) with a free D origin
     n_response_runs: int = 0
-    # (run, axis) of each free apex coordinate (axis 0: x, 1: y), after the h00 offsets
+    # (run, axis, frame) of each free apex coordinate (axis 0: x, 1: y; frame 0 for a
+    # run's one apex, else the index into its ``Run.apex_starts_m``), after the h00 offsets
     free_apex: tuple = ()
 
     @property
@@ -84,27 +86,45 @@ class Layout(NamedTuple):
         """Where the distance offsets begin in theta (they come last)."""
         return self.apex_start + len(self.free_apex)
 
+    @property
+    def n_apex_frames(self) -> int:
+        """F, the apex slots per run: 1, or the most frames of a per-frame run."""
+        return 1 + max((frame for _, _, frame in self.free_apex), default=0)
+
+    def per_frame_runs(self) -> set:
+        """The runs whose apex is fitted per frame (one with a frame beyond the first)."""
+        return {i for i, _, frame in self.free_apex if frame > 0}
+
+    def apex_names(self, run_names) -> list[str]:
+        """``apex_x_um[run]`` (``apex_y_um``) per free coordinate; per frame
+        ``apex_x_um[run, frame k]``."""
+        per_frame = self.per_frame_runs()
+        return [f"apex_{'xy'[axis]}_um[{run_names[i]}"
+                + (f", frame {frame}]" if i in per_frame else "]")
+                for i, axis, frame in self.free_apex]
+
     def names(self, run_names, response_names=()) -> list[str]:
         out = (["log_E"] if self.fit_e else []) + (["tau_s"] if self.fit_tau else [])
         return (out + [f"h00_offset_nm[{run_names[i]}]" for i in self.free_gap_runs]
-                + [f"apex_{'xy'[axis]}_um[{run_names[i]}]" for i, axis in self.free_apex]
+                + self.apex_names(run_names)
                 + [f"distance_offset_nm[{response_names[i]}]"
                    for i in self.free_distance_runs])
 
     def apex(self, theta):
-        """(n_runs, 2) each run's apex (x, y) in um from its start (0 where held); numpy
-        in, numpy out, else JAX."""
+        """(n_runs, F, 2) each run's apex (x, y) in um from its start (0 where held), per
+        apex slot (``n_apex_frames``); numpy in, numpy out, else JAX."""
         values = theta[self.apex_start:self.distance_start]
+        shape = (self.n_runs, self.n_apex_frames, 2)
         if isinstance(theta, np.ndarray):
-            out = np.zeros((self.n_runs, 2))
-            for k, (i, axis) in enumerate(self.free_apex):
-                out[i, axis] = values[k]
+            out = np.zeros(shape)
+            for k, (i, axis, frame) in enumerate(self.free_apex):
+                out[i, frame, axis] = values[k]
             return out
-        out = jnp.zeros((self.n_runs, 2))
+        out = jnp.zeros(shape)
         if not self.free_apex:
             return out
-        rows, axes = (jnp.asarray(v) for v in zip(*self.free_apex))
-        return out.at[rows, axes].set(values)
+        rows, axes, frames = (jnp.asarray(v) for v in zip(*self.free_apex))
+        return out.at[rows, frames, axes].set(values)
 
     def distances(self, theta):
         """(n_response_runs,) each response run's distance offset in nm from its start
@@ -171,10 +191,10 @@ def bounds(layout: Layout, runs, response_runs=()) -> tuple[np.ndarray, np.ndarr
     for i in layout.free_gap_runs:
         lower.append(_MIN_GAP_NM - runs[i].initial_gap_m * 1e9)
         upper.append(np.inf)
-    for i, axis in layout.free_apex:  # the apex stays among the run's points
+    for i, axis, frame in layout.free_apex:  # the apex stays among its run's (frame's) points
         run = runs[i]
-        at = (run.x_m, run.y_m)[axis]
-        start = (run.apex_x_m, run.apex_y_m)[axis]
+        at = (run.x_m, run.y_m)[axis][run.apex_frame_index == frame]
+        start = run.apex_starts_m[frame, axis]
         lower.append(float(np.min(at) - start) * 1e6)
         upper.append(float(np.max(at) - start) * 1e6)
     for i in layout.free_distance_runs:

@@ -140,18 +140,36 @@ def _plot_response(out: Path, experiment, result, runs) -> None:
     fig.savefig(out / "response.png", dpi=110)
 
 
+def _fitted_apexes(run, result) -> np.ndarray:
+    """(F, 2) a line or image run's fitted apex (x, y) in um per apex slot (one, or one
+    per frame: ``Run.apex_frame_index`` says which each point is measured from)."""
+    values = result.apex_um[run.name]
+    rows = [v[1:] for v in values] if run.apex_per_frame else [values]
+    return np.asarray([list(r) + [0.0] * (2 - len(r)) for r in rows], dtype=float)
+
+
 def _profile_abscissa(run, result):
     """Where a run's profile points are plotted (um), its label, and the fitted apex's x
-    (None for r data): a line's points at x in the instrument's frame, both sides of the
-    apex; an image's at the distance from the fitted apex; r data at r."""
+    at a frame's time (``apex_at(t)``; None for r data and images): a line's points at x
+    in the instrument's frame, both sides of the apex; an image's at the distance from
+    the fitted apex (per frame, its frame's); r data at r."""
     kind = run.profile_kind
     if kind == "radial":
         return run.r_m * 1e6, "r (um)", None
-    apex = result.apex_um[run.name]
+    apex = _fitted_apexes(run, result)
+
+    def slot(t):
+        if not run.apex_per_frame:
+            return 0
+        return int(np.argmin(np.abs(np.asarray(run.apex_frame_t_s) - t)))
+
     if kind == "line":
-        return run.x_m * 1e6, "x (um)", apex[0]
-    r = np.hypot(run.x_m * 1e6 - apex[0], run.y_m * 1e6 - apex[1])
-    return r, f"distance from the fitted apex ({apex[0]:.2f}, {apex[1]:.2f}) um", None
+        return run.x_m * 1e6, "x (um)", lambda t: float(apex[slot(t), 0])
+    at = apex[run.apex_frame_index]
+    r = np.hypot(run.x_m * 1e6 - at[:, 0], run.y_m * 1e6 - at[:, 1])
+    if run.apex_per_frame:
+        return r, "distance from the frame's fitted apex (um)", None
+    return r, f"distance from the fitted apex ({apex[0, 0]:.2f}, {apex[0, 1]:.2f}) um", None
 
 
 def _plot_profiles(out: Path, predictions, names, runs, result) -> None:
@@ -161,7 +179,8 @@ def _plot_profiles(out: Path, predictions, names, runs, result) -> None:
     fig, axes = figure(4.5 * n, 4, n)
     for ax, name in zip(axes, names):
         s, model = predictions[name].sampling, predictions[name].gaps
-        at, label, apex_x = _profile_abscissa(runs[name], result)
+        at, label, apex_at = _profile_abscissa(runs[name], result)
+        per_frame = runs[name].apex_per_frame
         picks = np.unique(np.linspace(0, s.times.size - 1, 6).astype(int))
         for k, i in enumerate(picks):
             sel = s.time_index == i
@@ -170,9 +189,12 @@ def _plot_profiles(out: Path, predictions, names, runs, result) -> None:
             ax.plot(at[sel], s.h_m[sel] * 1e9, ".", ms=3, color=color)
             ax.plot(at[sel][order], model[sel][order] * 1e9, "-", color=color,
                     label=f"{s.times[i]:.3g} s")
-        if apex_x is not None:  # the model is even about it: both sides are fitted
-            ax.axvline(apex_x, color="0.3", lw=0.8, ls="--",
-                       label=f"fitted apex x = {apex_x:.2f} um")
+            if per_frame and apex_at is not None and np.any(sel):  # each frame's own apex
+                ax.axvline(apex_at(s.times[i]), color=color, lw=0.8, ls="--",
+                           label="fitted apex of each frame" if k == 0 else None)
+        if apex_at is not None and not per_frame:  # the model is even about it
+            x_c = apex_at(0.0)
+            ax.axvline(x_c, color="0.3", lw=0.8, ls="--", label=f"fitted apex x = {x_c:.2f} um")
         ax.set_title(f"{name}: measured (dots) and fitted")
         ax.set_xlabel(label)
         ax.set_ylabel("h (nm)")
@@ -283,14 +305,24 @@ def write_report(result, payload, plots: bool = True) -> str:
                      f"{d[f'noise_{u}']:.4g} {_shown(u)} | "
                      f"{'unknown' if free is None else f'{free:.4g} {_shown(u)}'} | "
                      f"{'yes' if d['misfit'] else 'no'} |")
-    if result.apex_um:
+    drifting = result.apex_drift_um_per_s
+    per_run = {name: xy for name, xy in result.apex_um.items() if name not in drifting}
+    if per_run:
         lines += ["", "Apex of each line or image run in the instrument's frame (fitted "
                       "unless the file holds it; r is the distance from it):", "",
                   "| run | x (um) | y (um) |", "|---|---|---|"]
-        for name, xy in result.apex_um.items():
-            cells = [f"{v:.4f} +- {se:.2g}" if se else f"{v:.4f} (held)"
-                     for v, se in zip(xy, result.apex_stderr_um[name])]
-            lines.append(f"| {name} | " + " | ".join(cells + ["-"] * (2 - len(cells))) + " |")
+        for name, xy in per_run.items():
+            lines.append(f"| {name} | " + " | ".join(
+                _apex_cells(xy, result.apex_stderr_um[name])) + " |")
+    for name, rate in drifting.items():
+        lines += ["", f"Apex of {name} per frame (apex = \"per_frame\": fitted, r is each "
+                      "frame's distance from its own); drift fitted by least squares: "
+                      + ", ".join(
+                          f"{axis} {v:+.5g} +- {se:.2g} um/s" for axis, (v, se) in rate.items()),
+                  "", "| t (s) | x (um) | y (um) |", "|---|---|---|"]
+        for row, err in zip(result.apex_um[name], result.apex_stderr_um[name]):
+            lines.append(f"| {row[0]:.6g} | " + " | ".join(_apex_cells(row[1:], err[1:]))
+                         + " |")
     if result.baseline:
         lines += ["", "AFM baseline (recorded force = probe force + offset + slope x travel + "
                       "drag x drive velocity), eliminated exactly from the fit (variable "
@@ -384,9 +416,11 @@ def summary(result) -> str:
         lines.append(f"{name}: {d['points']} points, residual rms "
                      f"{d[f'residual_rms_{u}']:.3g} {_shown(u)}, {noise}")
     for name, xy in result.apex_um.items():
-        lines.append(f"apex[{name}] = " + ", ".join(
-            f"{axis} {v:.3f} +- {se:.2g} um" if se else f"{axis} {v:.3f} um (held)"
-            for axis, v, se in zip("xy", xy, result.apex_stderr_um[name])) + tag)
+        if name in result.apex_drift_um_per_s:
+            lines.append(_drift_line(name, xy, result.apex_stderr_um[name],
+                                     result.apex_drift_um_per_s[name]) + tag)
+            continue
+        lines.append(f"apex[{name}] = " + _apex_text(xy, result.apex_stderr_um[name]) + tag)
     for name, d in result.distance_offset_nm.items():
         se = result.distance_offset_stderr_nm.get(name, 0.0)
         lines.append(f"distance offset[{name}] = {d:.3f} +- {se:.2g} nm{tag}" if se else
@@ -409,6 +443,26 @@ def summary(result) -> str:
                  f"{result.iterations} iterations")
     lines.append(f"took {result.wall_time_s:.1f} s")
     return "\n".join(lines)
+
+
+def _apex_text(xy, errors) -> str:
+    return ", ".join(f"{axis} {v:.3f} +- {se:.2g} um" if se else f"{axis} {v:.3f} um (held)"
+                     for axis, v, se in zip("xy", xy, errors))
+
+
+def _apex_cells(xy, errors) -> list[str]:
+    """An apex's x and y cells of a report table ("-" for a line's y)."""
+    cells = [f"{v:.4f} +- {se:.2g}" if se else f"{v:.4f} (held)" for v, se in zip(xy, errors)]
+    return cells + ["-"] * (2 - len(cells))
+
+
+def _drift_line(name, frames, errors, rate) -> str:
+    """A per-frame apex in one line: its first and last frames and the drift rate."""
+    first, last = (f"t {frames[k][0]:.4g} s: " + _apex_text(frames[k][1:], errors[k][1:])
+                   for k in (0, -1))
+    drift = ", ".join(f"{axis} {v:+.4g} +- {se:.2g} um/s" for axis, (v, se) in rate.items())
+    return (f"apex[{name}] per frame ({len(frames)} frames): {first} ... {last}; "
+            f"drift {drift}")
 
 
 def _baseline_terms(terms: dict):

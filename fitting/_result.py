@@ -97,9 +97,12 @@ class FitResult:
     distance_offset_nm: dict = dataclasses.field(default_factory=dict)
     distance_offset_stderr_nm: dict = dataclasses.field(default_factory=dict)
     # Per line or image run: its apex in the instrument's frame, [x] or [x, y] (um), and
-    # the standard errors (0 for a coordinate the file holds).
+    # the standard errors (0 for a coordinate the file holds); with apex = "per_frame" a
+    # list over its frames of [t_s, x] or [t_s, x, y] (the errors alike, [t_s, se_x, ..]),
+    # and the drift fitted to them: {axis: [um/s, standard error]}.
     apex_um: dict = dataclasses.field(default_factory=dict)
     apex_stderr_um: dict = dataclasses.field(default_factory=dict)
+    apex_drift_um_per_s: dict = dataclasses.field(default_factory=dict)
     # With ``fit(..., keep_prediction=True)``: {run name: ``RunPrediction``}, the model at
     # the headline optimum, for plots (not part of fit.json).
     prediction: dict | None = dataclasses.field(default=None, repr=False, compare=False)

@@ -116,7 +116,7 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
     for i, run in enumerate(ctx.response_runs):
         origin[run.name] = run.distance_offset_m * 1e9 + float(moved[i])
         origin_se[run.name] = float(se[free_origin[i]]) if i in free_origin else 0.0
-    apex, apex_se = _apexes(ctx, layout, m.theta, se)
+    apex, apex_se, drift = _apexes(ctx, layout, m.theta, se, cov)
     baseline, baseline_warnings = baselines(ctx, mf, cov, sigma2)
     warnings_.extend(baseline_warnings)
     data = _data.summaries(ctx.data, m.residuals, ctx.batch, ctx.n_response, sigma2,
@@ -166,25 +166,55 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
         loss_history=[float(x) for x in m.history], wall_time_s=0.0, timing_s={},
         settings=dataclasses.asdict(s), data=data, baseline=baseline,
         distance_offset_nm=origin, distance_offset_stderr_nm=origin_se,
-        apex_um=apex, apex_stderr_um=apex_se,
+        apex_um=apex, apex_stderr_um=apex_se, apex_drift_um_per_s=drift,
     )
 
 
-def _apexes(ctx: _Context, layout, theta, se) -> tuple[dict, dict]:
+def _apexes(ctx: _Context, layout, theta, se, cov) -> tuple[dict, dict, dict]:
     """Each line or image run's apex ([x] or [x, y], um, in the instrument's frame) and
-    its standard errors (0 where the file holds it)."""
+    its standard errors (0 where the file holds it); per frame (``apex = "per_frame"``)
+    a list of [t_s, x] or [t_s, x, y], the errors alike, and the drift (``_drift``)."""
     moved = layout.apex(np.asarray(theta))
     column = {key: layout.apex_start + k for k, key in enumerate(layout.free_apex)}
-    apex, apex_se = {}, {}
+    apex, apex_se, drift = {}, {}, {}
     for i, run in enumerate(ctx.runs):
         if run.profile_kind == "radial":
             continue
         axes = (0, 1) if run.profile_kind == "image" else (0,)
-        start = (run.apex_x_m * 1e6, run.apex_y_m * 1e6)
-        apex[run.name] = [start[a] + float(moved[i, a]) for a in axes]
-        apex_se[run.name] = [float(se[column[(i, a)]]) if (i, a) in column else 0.0
-                             for a in axes]
-    return apex, apex_se
+        starts = run.apex_starts_m * 1e6
+        values = [[float(starts[f, a] + moved[i, f, a]) for a in axes]
+                  for f in range(len(starts))]
+        errors = [[float(se[column[(i, a, f)]]) if (i, a, f) in column else 0.0
+                   for a in axes] for f in range(len(starts))]
+        if not run.apex_per_frame:
+            apex[run.name], apex_se[run.name] = values[0], errors[0]
+            continue
+        t = [float(v) for v in run.apex_frame_t_s]
+        apex[run.name] = [[tf] + v for tf, v in zip(t, values)]
+        apex_se[run.name] = [[tf] + e for tf, e in zip(t, errors)]
+        drift[run.name] = _drift(np.asarray(t), np.asarray(values), axes, cov,
+                                 [[column.get((i, a, f)) for f in range(len(t))]
+                                  for a in axes])
+    return apex, apex_se, drift
+
+
+def _drift(t, values, axes, cov, columns) -> dict:
+    """The apex's drift rate (um/s) per axis: the least-squares slope of the frames'
+    apexes against t, ``w @ a`` with ``w = (t - mean t) / sum (t - mean t)^2``, and its
+    standard error from the fit's covariance of those apexes, ``sqrt(w C w)`` (the
+    frames' apexes share E and h00: their errors are correlated)."""
+    dt = t - t.mean()
+    w = dt / max(float(dt @ dt), 1e-300)
+    out = {}
+    for k, a in enumerate(axes):
+        cols = columns[k]
+        slope = float(w @ values[:, k])
+        var = 0.0
+        if all(c is not None for c in cols):
+            block = cov[np.ix_(cols, cols)]
+            var = float(w @ block @ w)
+        out["xy"[a]] = [slope, math.sqrt(max(var, 0.0)) if math.isfinite(var) else math.inf]
+    return out
 
 
 def _corrected(mf: ModelFit):
@@ -249,8 +279,8 @@ def _physical(mf: ModelFit, delta, ctx: _Context) -> dict:
         out["eta_s_Pa_s"] = e * d_tau + tau * e * d_le
     for col, i in enumerate(layout.free_gap_runs):
         out[f"h00_nm[{ctx.runs[i].name}]"] = float(delta[layout.n_material + col])
-    for col, (i, axis) in enumerate(layout.free_apex):
-        out[f"apex_{'xy'[axis]}_um[{ctx.runs[i].name}]"] = float(delta[layout.apex_start + col])
+    for col, name in enumerate(layout.apex_names([run.name for run in ctx.runs])):
+        out[name] = float(delta[layout.apex_start + col])
     for col, i in enumerate(layout.free_distance_runs):
         out[f"distance_offset_nm[{ctx.response_runs[i].name}]"] = float(
             delta[layout.distance_start + col])

@@ -220,6 +220,7 @@ def _payload(result, path) -> dict:
         "distance_offset_nm_stderr": result.distance_offset_stderr_nm,
         "apex_um": result.apex_um,
         "apex_um_stderr": result.apex_stderr_um,
+        "apex_drift_um_per_s": result.apex_drift_um_per_s,
         "misfit": result.misfit,
         "grid_n": result.grid_n,
         "numerical_shift": result.numerical_shift,

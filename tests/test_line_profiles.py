@@ -1,5 +1,6 @@
 """Profiles in an instrument's frame: a line through the apex (``t_s,x_um,h_nm``, an SFA's
-spectrometer slit) and an image (``t_s,x_um,y_um,h_nm``), the apex fitted per run.
+spectrometer slit) and an image (``t_s,x_um,y_um,h_nm``), the apex fitted per run, or per
+frame (``apex = "per_frame"``: ``line_drift``, the apex drifting 0.8 um per frame).
 
 The data come from ``tests/data/make_instrument_data.py`` (cases ``line_scan``: two runs,
 apex at 11.4 and -23.7 um; ``image``: apex (52.3, -17.8) um), solved on 501 and 1001
@@ -29,8 +30,9 @@ DATA = Path(__file__).parent / "data" / "instrument"
 GRID_N = 61
 
 
-def _noisy_copy(case: str, folder: Path, seed: int = 0) -> tuple[Path, dict]:
-    """The case's files copied into ``folder`` with the truth's noise added to h_nm."""
+def _noisy_copy(case: str, folder: Path, seed: int = 0, run_lines=()) -> tuple[Path, dict]:
+    """The case's files copied into ``folder`` with the truth's noise added to h_nm;
+    ``run_lines`` appended to the experiment file (its last [[run]] table)."""
     truth = json.loads((DATA / case / "truth.json").read_text())
     rng = np.random.default_rng(seed)
     for path in (DATA / case).iterdir():
@@ -44,13 +46,15 @@ def _noisy_copy(case: str, folder: Path, seed: int = 0) -> tuple[Path, dict]:
             (folder / path.name).write_text("\n".join(out) + "\n")
         elif path.name == "experiment.toml":
             shutil.copy(path, folder / path.name)
+            with open(folder / path.name, "a") as fh:
+                fh.write("".join(line + "\n" for line in run_lines))
     return folder / "experiment.toml", truth
 
 
-def _fit(case: str, folder: Path, **settings):
-    path, truth = _noisy_copy(case, folder)
+def _fit(case: str, folder: Path, run_lines=(), **settings):
+    path, truth = _noisy_copy(case, folder, run_lines=run_lines)
     experiment = fitting.load_experiment(path)
-    result = fitting.fit(experiment, fitting.FitSettings(grid_n=GRID_N, **settings),
+    result = fitting.fit(experiment, fitting.FitSettings(**{"grid_n": GRID_N, **settings}),
                          keep_prediction=True)
     return experiment, result, truth
 
@@ -69,6 +73,15 @@ def line_fit(tmp_path_factory):
 @pytest.fixture(scope="module")
 def image_fit(tmp_path_factory):
     return _fit("image", tmp_path_factory.mktemp("image"), model="elastic")
+
+
+@pytest.fixture(scope="module")
+def drift_fit(tmp_path_factory):
+    # 81 nodes (the default), not 61: E's standard error here is 0.09 %, and from 61 the
+    # numerical check goes on to 241 nodes (checked on 481 and 961: twice the time);
+    # 81 passes its own check on 161 and 321.
+    return _fit("line_drift", tmp_path_factory.mktemp("line_drift"),
+                run_lines=['apex = "per_frame"'], grid_n=81)
 
 
 def test_line_scan_recovers_the_film_h00_and_each_apex(line_fit):
@@ -118,6 +131,71 @@ def test_image_recovers_the_film_h00_and_the_apex(image_fit):
     _within(y, truth["apex_y_um"]["run0"], sy)
 
 
+def test_a_drifting_apex_fitted_per_frame_recovers_the_film_h00_and_every_frame(drift_fit,
+                                                                                  tmp_path):
+    experiment, result, truth = drift_fit
+    assert result.valid and not result.misfit and result.numerical_check_passed, \
+        result.warnings
+    assert result.model == "kelvin-voigt"
+    _within(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)
+    _within(result.solid_viscosity_Pa_s, truth["eta_s_Pa_s"],
+            result.solid_viscosity_stderr_Pa_s)
+    _within(result.initial_gap_nm["run0"], truth["h00_nm"]["run0"],
+            result.initial_gap_stderr_nm["run0"])
+    # fit.json's shape: per frame [t_s, x] (and the errors alike), in time order
+    frames = result.apex_um["run0"]
+    errors = result.apex_stderr_um["run0"]
+    times = truth["frame_times_s"]["run0"]
+    assert [row[0] for row in frames] == [row[0] for row in errors] == times
+    assert all(len(row) == 2 for row in frames + errors)
+    # Every frame within 3 standard errors of its truth. Each frame's apex is its own
+    # parameter, pinned by its own 51 points (correlations between frames below 0.01), so
+    # the 21 deviations are nearly independent: for an arbitrary seed all 21 pass with
+    # probability 0.9973^21 = 0.945 (at seed 0 the largest is 2.5; "95 % within 2" would
+    # fail one seed in four: with 21 frames it allows a single frame beyond 2, and two
+    # or more happen with probability 0.25).
+    for (t, x), (_, se), x_true in zip(frames, errors, truth["apex_x_um"]["run0"]):
+        _within(x, x_true, se)
+    # and the drift, the least-squares slope of the frames' apexes, with its error
+    (rate, rate_se), = result.apex_drift_um_per_s["run0"].values()
+    _within(rate, truth["apex_drift_um_per_s"], rate_se)
+    names = [n for n in result.parameter_names if n.startswith("apex")]
+    assert names == [f"apex_x_um[run0, frame {k}]" for k in range(len(times))]
+    assert result.residual_rms_nm == pytest.approx(truth["noise_nm"], rel=0.1)
+
+
+def test_a_drifting_apex_report_and_plots(drift_fit, tmp_path):
+    experiment, result, truth = drift_fit
+    from fitting._report import summary, write_plots, write_report
+    from fitting.cli import _payload
+
+    payload = _payload(result, experiment.path)
+    assert len(payload["apex_um"]["run0"]) == len(truth["frame_times_s"]["run0"])
+    assert set(payload["apex_drift_um_per_s"]["run0"]) == {"x"}
+    lines = [line for line in summary(result).splitlines() if line.startswith("apex[run0]")]
+    assert len(lines) == 1 and "21 frames" in lines[0] and "t 0 s" in lines[0]
+    assert "t 50 s" in lines[0] and "drift x +0.3" in lines[0] and "um/s" in lines[0]
+    report = write_report(result, payload)
+    assert "Apex of run0 per frame" in report and "| 47.5 | " in report
+    write_plots(tmp_path, experiment, result, result.prediction)
+    assert (tmp_path / "profiles.png").stat().st_size > 0
+
+
+def test_a_drifting_apex_fitted_once_per_run_is_a_misfit(tmp_path):
+    # The same data with one apex for the whole run: the one apex it finds (17 um, the
+    # frames' running from 11.4 to 27.4 um) is 6 to 10 um off at the ends, which the
+    # profiles' slope (r/R: 0.005 at 90 um) turns into tens of nm of smooth, odd
+    # residual structure in x about the apex.
+    # The numerical check is off: it only corrects the discretisation by fractions of a
+    # standard error, and the residuals are twenty times the noise before and after it.
+    _, result, truth = _fit("line_drift", tmp_path, numerical_check=False)
+    assert not result.valid and result.misfit, result.warnings
+    profiles = result.data["profiles"]
+    assert profiles["misfit_above_noise"] and profiles["misfit_structure"]
+    assert result.residual_rms_nm > 5 * truth["noise_nm"]
+    assert len(result.apex_um["run0"]) == 1 and not result.apex_drift_um_per_s
+
+
 def test_apex_columns_of_the_jacobian_match_finite_differences(image_fit):
     # The apex moves only the sampling: its columns are the derivative of the sampling at
     # the solution (no tangent through the solve). Checked against central differences,
@@ -128,7 +206,7 @@ def test_apex_columns_of_the_jacobian_match_finite_differences(image_fit):
     experiment = fitting.load_experiment(DATA / "image" / "experiment.toml")
     runs = list(experiment.runs)
     batch = make_batch(runs, data_set(runs, None, None).weights())
-    layout = Layout(True, False, "fixed_tau", (0,), 1, (), 0, ((0, 0), (0, 1)))
+    layout = Layout(True, False, "fixed_tau", (0,), 1, (), 0, ((0, 0, 0), (0, 1, 0)))
     model = Model(experiment, layout, batch, (0.0, 0.0), fit_grid(experiment, runs, GRID_N),
                   Tolerance(1e-6))
     run = runs[0]
@@ -144,6 +222,32 @@ def test_apex_columns_of_the_jacobian_match_finite_differences(image_fit):
             scale = np.max(np.abs(jac[:, k]))
             assert scale > 1.0  # nm per um: the apex matters
             np.testing.assert_allclose(jac[:, k], fd, atol=1e-5 * scale)
+
+
+def test_per_frame_apex_columns_touch_only_their_frame(drift_fit):
+    # Each frame's apex column is the derivative of its own frame's sampling alone: zero
+    # on every other frame's points, and equal to central differences on its own. The
+    # drift fit's elastic program on 81 nodes is reused (the same layout and shapes).
+    experiment = drift_fit[0]
+    runs = list(experiment.runs)
+    run = runs[0]
+    n_frames = len(run.apex_starts_m)
+    batch = make_batch(runs, data_set(runs, None, None).weights())
+    layout = Layout(True, False, "fixed_tau", (0,), 1, (), 0,
+                    tuple((0, 0, f) for f in range(n_frames)))
+    model = Model(experiment, layout, batch, (0.0, 0.0), fit_grid(experiment, runs, 81),
+                  Tolerance(1e-6))
+    theta = np.concatenate([[np.log(1.2e6), 0.0], np.linspace(-0.3, 0.3, n_frames)])
+    _, _, jac = model.jacobian(theta)
+    frame = np.asarray(batch.frame)[0][np.asarray(batch.mask)[0] > 0]
+    for f in (0, n_frames // 2, n_frames - 1):
+        k = 2 + f
+        column = jac[:frame.size, k]
+        assert np.all(column[frame != f] == 0.0) and np.max(np.abs(column)) > 1.0
+        step = np.zeros_like(theta)
+        step[k] = 1e-4
+        fd = (model.jacobian(theta + step)[1] - model.jacobian(theta - step)[1]) / 2e-4
+        np.testing.assert_allclose(jac[:, k], fd, atol=1e-5 * np.max(np.abs(column)))
 
 
 def _exactly(offset_m: float) -> float:
@@ -193,6 +297,42 @@ def test_line_apex_estimated_or_held_by_the_key(tmp_path):
     ([], _line_csv(header="t_s,x_um,y_nm"), ["p.csv", "h_nm", "y_nm"]),
 ])
 def test_bad_line_inputs_are_refused_naming_file_and_key(tmp_path, lines, csv, words):
+    path = _experiment_file(tmp_path, lines, csv)
+    with pytest.raises(fitting.ExperimentError) as err:
+        fitting.load_experiment(path)
+    message = str(err.value)
+    assert "\n" not in message
+    for word in words:
+        assert word in message, (word, message)
+
+
+def test_per_frame_apex_estimated_from_each_frame(tmp_path):
+    # The apex moves 3 um between the frames: each frame's own parabola finds its own.
+    x = np.arange(-100.0, 101.0, 10.0) + 0.5
+    rows = [f"{t:g},{xx + 3.0 * t:.3f},{2500 + (xx - 11.4) ** 2 / 0.035 * 1e-3:.4f}"
+            for t in (0.0, 1.0, 2.0) for xx in x]
+    csv = "t_s,x_um,h_nm\n" + "\n".join(rows) + "\n"
+    run = fitting.load_experiment(_experiment_file(tmp_path, ['apex = "per_frame"'],
+                                                   csv)).runs[0]
+    assert run.apex_per_frame and run.free_apex_axes == (0,)
+    np.testing.assert_allclose(run.apex_frame_t_s, [0.0, 1.0, 2.0])
+    np.testing.assert_allclose(run.apex_starts_m[:, 0] * 1e6, [11.4, 14.4, 17.4], atol=1e-6)
+    assert run.apex_x_m == run.apex_starts_m[0, 0]
+    np.testing.assert_allclose(run.r_m, np.abs(run.x_m - run.apex_starts_m[run.apex_frame_index, 0]))
+    per_run = fitting.load_experiment(_experiment_file(tmp_path, ['apex = "per_run"'],
+                                                       csv)).runs[0]
+    assert not per_run.apex_per_frame and per_run.apex_starts_m.shape == (1, 2)
+
+
+@pytest.mark.parametrize("lines, csv, words", [
+    (['apex = "per_second"'], _line_csv(), ["experiment.toml", "apex", "'per_second'"]),
+    (["apex = 1"], _line_csv(), ["experiment.toml", "apex", "1"]),
+    (['apex = "per_frame"'], "t_s,r_um,h_nm\n0,0,2500\n0,10,2503\n1,0,2490\n",
+     ["experiment.toml", "apex", "per_frame", "r_um"]),
+    (['apex = "per_frame"', "apex_x_um = 11.0"], _line_csv(),
+     ["experiment.toml", "apex_x_um", "per_frame"]),
+])
+def test_bad_apex_keys_are_refused_naming_file_key_and_value(tmp_path, lines, csv, words):
     path = _experiment_file(tmp_path, lines, csv)
     with pytest.raises(fitting.ExperimentError) as err:
         fitting.load_experiment(path)

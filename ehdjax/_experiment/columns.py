@@ -50,7 +50,9 @@ class Profiles(NamedTuple):
     """A profiles CSV in SI, read-only arrays in file order: ``kind`` "radial" (``r_um``),
     "line" (``x_um``) or "image" (``x_um``, ``y_um``); ``x``, ``y`` the positions in the
     instrument's frame (empty where the file has none), the apex (m) and whether each
-    coordinate was given; ``r`` the distance from that apex."""
+    coordinate was given; ``r`` the distance from that apex. With ``apex = "per_frame"``:
+    ``frames`` (F,) the distinct times (s) and ``frame_apex`` (F, 2) each frame's own
+    estimate (m; ``apex`` the earliest's), ``r`` the distance from its frame's apex."""
 
     kind: str
     t: np.ndarray
@@ -60,6 +62,8 @@ class Profiles(NamedTuple):
     y: np.ndarray
     apex: tuple = (0.0, 0.0)
     apex_given: tuple = (True, True)
+    frames: np.ndarray | None = None
+    frame_apex: np.ndarray | None = None
 
 
 def _profile_columns(names: Sequence[str]):
@@ -71,16 +75,23 @@ def _profile_columns(names: Sequence[str]):
 
 
 def _read_profiles(path: Path, radius_m: float, apex_um=(None, None),
-                   where: str | None = None) -> Profiles:
+                   where: str | None = None, per_frame: bool = False) -> Profiles:
     """Read a profiles CSV (``t_s,r_um,h_nm``, ``t_s,x_um,h_nm`` or
     ``t_s,x_um,y_um,h_nm``). ``apex_um``: the run's ``apex_x_um``, ``apex_y_um`` (None
     where not given), which hold the apex instead of its estimate from the earliest frame
-    (``estimate_apex``); ``where`` names the run's table in messages about them."""
+    (``estimate_apex``); ``where`` names the run's table in messages about them.
+    ``per_frame`` (``apex = "per_frame"``, never with ``apex_um``): each frame's apex
+    estimated from that frame alone."""
     where = where or str(path)
     wanted, columns, numbers = _read_chosen_columns(path, _profile_columns)
     t, h_nm = columns[0], columns[-1]
     empty = _frozen(np.zeros(0))
     kind = {PROFILE_COLUMNS: "radial", LINE_COLUMNS: "line", IMAGE_COLUMNS: "image"}[wanted]
+    if kind == "radial" and per_frame:
+        raise ExperimentError(
+            f"{where}: apex = \"per_frame\" fits an apex per frame of profiles in an "
+            f"instrument's frame (t_s,x_um,h_nm or t_s,x_um,y_um,h_nm); {path.name} gives "
+            "r_um, the distance from the apex itself: remove the key")
     if kind == "radial":
         given = [k for k, v in zip(("apex_x_um", "apex_y_um"), apex_um) if v is not None]
         if given:
@@ -101,6 +112,8 @@ def _read_profiles(path: Path, radius_m: float, apex_um=(None, None),
     y_um = columns[2] if kind == "image" else None
     coords = (x_um,) if y_um is None else (x_um, y_um)
     _check_duplicates(t, coords, ("x_um", "y_um")[:len(coords)], numbers, path)
+    if per_frame:
+        return _per_frame_profiles(path, kind, t, x_um, y_um, h_nm, radius_m)
     x_c, y_c = apex_um[0], apex_um[1] if kind == "image" else 0.0
     if x_c is None or y_c is None:
         try:
@@ -117,6 +130,34 @@ def _read_profiles(path: Path, radius_m: float, apex_um=(None, None),
                     _frozen(x_um / 1e6), empty if y_um is None else _frozen(y_um / 1e6),
                     (x_c * 1e-6, y_c * 1e-6),
                     (apex_um[0] is not None, kind != "image" or apex_um[1] is not None))
+
+
+def _per_frame_profiles(path: Path, kind: str, t, x_um, y_um, h_nm,
+                        radius_m: float) -> Profiles:
+    """A line or image whose apex drifts: each frame (each distinct ``t_s``) gets its own
+    apex, estimated from that frame's points alone (``estimate_apex``), and each point's
+    ``r`` is the distance from its own frame's apex."""
+    frames = np.unique(t)
+    apex = np.zeros((frames.size, 2))
+    index = np.searchsorted(frames, t)
+    for f in range(frames.size):
+        sel = index == f
+        try:
+            apex[f] = estimate_apex(t[sel], x_um[sel] * 1e-6, h_nm[sel] * 1e-9,
+                                    None if y_um is None else y_um[sel] * 1e-6,
+                                    frame="the frame")
+        except ValueError as err:
+            raise ExperimentError(
+                f"{path}: {err}; apex = \"per_frame\" places each frame's apex from that "
+                "frame alone (remove the frame, or fit one apex per run)") from None
+    x_c, y_c = apex[index, 0] * 1e6, apex[index, 1] * 1e6
+    r_um = np.abs(x_um - x_c) if y_um is None else np.hypot(x_um - x_c, y_um - y_c)
+    _warn_units(r_um, h_nm, radius_m, path)
+    empty = _frozen(np.zeros(0))
+    return Profiles(kind, _frozen(t), _frozen(r_um / 1e6), _frozen(h_nm / 1e9),
+                    _frozen(x_um / 1e6), empty if y_um is None else _frozen(y_um / 1e6),
+                    (float(apex[0, 0]), float(apex[0, 1])), (False, kind != "image"),
+                    _frozen(frames), _frozen(apex))
 
 
 def _read_columns(path: Path, wanted: Sequence[str], check):

@@ -50,7 +50,7 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
             "schedule", "force", "drive", "afm", "afm_segment", "afm_index",
             "afm_max_force_N", "afm_force_offset_N", "afm_baseline_slope_N_per_m",
             "afm_drag_N_s_per_m", "afm_baseline", "fit_until_gap_nm", "response",
-            "distance_offset_nm", "apex_x_um", "apex_y_um"),
+            "distance_offset_nm", "apex_x_um", "apex_y_um", "apex"),
 }
 _HOME_TABLE = {key: table for table, keys in _TABLE_KEYS.items() for key in keys}
 _REQUIRED_KEYS = {"fluid": "viscosity_Pa_s", "sphere": "radius_m",
@@ -239,6 +239,10 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
     where = f"{toml_path}: [[run]] #{index}"
     _warn_unknown(table, _TABLE_KEYS["run"], str(toml_path), f"[[run]] #{index}")
     key_path = f"{where}: "
+    per_frame = _apex_mode(table, where)
+    if per_frame and ("response" in table or "afm" in table):
+        raise ExperimentError(f"{where}: apex = \"per_frame\" fits an apex per frame of "
+                              "measured profiles, and this run has none (remove the key)")
     if "response" in table:
         return _parse_response_run(table, index, toml_path, radius_m, viscosity)
     if "afm" in table:
@@ -274,12 +278,17 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
         _check_simulable(end, gap_nm, where)
     apex_um = tuple(_number(table, key, key_path) for key in ("apex_x_um", "apex_y_um"))
     profiles = None
+    if per_frame and any(v is not None for v in apex_um):
+        key = "apex_x_um" if apex_um[0] is not None else "apex_y_um"
+        raise ExperimentError(f"{where}: {key} holds one apex for the whole run, and apex = "
+                              "\"per_frame\" fits one per frame: give one of the two")
     if profiles_path is not None:
-        profiles = _read_profiles(profiles_path, radius_m, apex_um, where)
+        profiles = _read_profiles(profiles_path, radius_m, apex_um, where, per_frame)
         t_s, r_m, h_m = profiles.t, profiles.r, profiles.h
         _check_duration_covers(end, t_s, where, "profiles")
-    elif any(v is not None for v in apex_um):
-        key = "apex_x_um" if apex_um[0] is not None else "apex_y_um"
+    elif any(v is not None for v in apex_um) or per_frame:
+        key = ("apex" if per_frame else "apex_x_um" if apex_um[0] is not None
+               else "apex_y_um")
         raise ExperimentError(f"{where}: {key} places the apex of measured profiles, and "
                               "this run has none (give profiles = \"...csv\", or remove "
                               "the key)")
@@ -335,6 +344,9 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
                                   apex_x_m=profiles.apex[0], apex_y_m=profiles.apex[1],
                                   apex_x_given=profiles.apex_given[0],
                                   apex_y_given=profiles.apex_given[1])
+        if profiles.frames is not None:
+            run = dataclasses.replace(run, apex_frame_t_s=profiles.frames,
+                                      apex_frame_m=profiles.frame_apex)
     if until is not None:
         run = cut_force(run, rigid_start(run.force_all_t_s, run.segments, gap_m, viscosity,
                                          radius_m, stiffness, until, force_t.size))
@@ -490,6 +502,19 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
         run = cut_force(run, rigid_start(t, run.segments, gap_m, viscosity, radius_m,
                                          stiffness, until, start))
     return run
+
+
+#: ``apex`` values: one apex for all of a run's frames, or one per frame (drift).
+APEX_MODES = ("per_run", "per_frame")
+
+
+def _apex_mode(table: Mapping[str, Any], where: str) -> bool:
+    """Whether the run's ``apex`` key asks for an apex per frame (default "per_run")."""
+    mode = table.get("apex", "per_run")
+    if not isinstance(mode, str) or mode not in APEX_MODES:
+        raise ExperimentError(f"{where}: apex must be one of "
+                              f"{', '.join(map(repr, APEX_MODES))}, got {_show(mode)}")
+    return mode == "per_frame"
 
 
 def _afm_baseline(table: Mapping[str, Any], where: str) -> tuple[tuple, tuple]:

@@ -121,6 +121,13 @@ class Run:
     apex_y_m: float = 0.0
     apex_x_given: bool = True
     apex_y_given: bool = True
+    # ``apex = "per_frame"`` (a drifting apparatus): each frame its own apex, the
+    # distinct times ``apex_frame_t_s`` (F,) and each frame's start ``apex_frame_m`` (F,
+    # 2) (m, estimated from that frame alone; ``apex_x_m``, ``apex_y_m`` the earliest
+    # frame's); ``r_m`` is then each point's distance from its own frame's apex. Empty
+    # for one apex per run.
+    apex_frame_t_s: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(0)))
+    apex_frame_m: np.ndarray = field(default_factory=lambda: _frozen(np.zeros((0, 2))))
 
     @property
     def has_profiles(self) -> bool:
@@ -144,6 +151,27 @@ class Run:
             return ()
         axes = (0,) if not self.apex_x_given else ()
         return axes + ((1,) if kind == "image" and not self.apex_y_given else ())
+
+    @property
+    def apex_per_frame(self) -> bool:
+        """Whether each frame has its own apex (``apex = "per_frame"``)."""
+        return self.apex_frame_t_s.size > 0
+
+    @property
+    def apex_starts_m(self) -> np.ndarray:
+        """(F, 2) the apex (x, y) in m each apex of the run starts from: one per frame
+        (``apex_frame_m``), or the run's one (F = 1)."""
+        if self.apex_per_frame:
+            return np.asarray(self.apex_frame_m)
+        return np.asarray([[self.apex_x_m, self.apex_y_m]])
+
+    @property
+    def apex_frame_index(self) -> np.ndarray:
+        """(P,) which of ``apex_starts_m`` each profile point is measured from: its
+        frame's (``apex = "per_frame"``), else 0."""
+        if self.apex_per_frame:
+            return np.searchsorted(self.apex_frame_t_s, self.t_s).astype(np.int64)
+        return np.zeros(self.t_s.size, dtype=np.int64)
 
     @property
     def has_force(self) -> bool:

@@ -37,9 +37,12 @@ def estimate_initial_gap(t_s: Any, r_m: Any, h_m: Any, radius_m: float) -> float
     return float(np.mean(h[first] - r[first] ** 2 / (2.0 * radius_m)))
 
 
-def estimate_apex(t_s: Any, x_m: Any, h_m: Any, y_m: Any = None) -> tuple[float, float]:
+def estimate_apex(t_s: Any, x_m: Any, h_m: Any, y_m: Any = None,
+                  frame: str = "the earliest frame") -> tuple[float, float]:
     """The apex (x_c, y_c) in m of profiles in an instrument's frame, from the earliest
     frame (within 1e-9 s of ``min(t_s)``), where the gap is still the sphere's parabola.
+    (Given one frame's points alone, that frame's apex: ``apex = "per_frame"``; ``frame``
+    names it in messages.)
 
     A line (``y_m`` None): the least-squares symmetric parabola ``h = a + b (x - x_c)^2``,
     linear in (1, x, x^2) as ``A + B x + C x^2``, so ``b = C`` and ``x_c = -B / (2 C)``;
@@ -64,12 +67,12 @@ def estimate_apex(t_s: Any, x_m: Any, h_m: Any, y_m: Any = None) -> tuple[float,
         columns.append(u * u)
     design = np.stack(columns, axis=1)
     if h.size < design.shape[1] + 1:
-        raise ValueError(f"the earliest frame (t_s = {float(np.min(t)):g}) holds "
+        raise ValueError(f"{frame} (t_s = {float(np.min(t)):g}) holds "
                          f"{h.size} points: too few to place the apex")
     coef = np.linalg.lstsq(design, h, rcond=None)[0]
     curvature = float(coef[-1])
     if not curvature > 0:
-        raise ValueError(f"the earliest frame (t_s = {float(np.min(t)):g}) does not bracket "
+        raise ValueError(f"{frame} (t_s = {float(np.min(t)):g}) does not bracket "
                          "a minimum (its least-squares parabola curves downward or not at "
                          "all), so its apex cannot be placed")
     x_c = x0 - scale * float(coef[1]) / (2.0 * curvature)
@@ -79,7 +82,7 @@ def estimate_apex(t_s: Any, x_m: Any, h_m: Any, y_m: Any = None) -> tuple[float,
         inside = inside and np.min(y) <= y_c <= np.max(y)
     if not inside:
         where = f"x = {x_c * 1e6:.4g} um" + ("" if y_m is None else f", y = {y_c * 1e6:.4g} um")
-        raise ValueError(f"the earliest frame (t_s = {float(np.min(t)):g}) puts the apex at "
+        raise ValueError(f"{frame} (t_s = {float(np.min(t)):g}) puts the apex at "
                          f"{where}, outside its own points: both sides of the apex must be "
                          "measured")
     return x_c, y_c
