@@ -191,7 +191,9 @@ def test_a_drifting_apex_fitted_once_per_run_is_a_misfit(tmp_path):
     _, result, truth = _fit("line_drift", tmp_path, numerical_check=False)
     assert not result.valid and result.misfit, result.warnings
     profiles = result.data["profiles"]
-    assert profiles["misfit_above_noise"] and profiles["misfit_structure"]
+    # Without the check the structure test is reported, not decisive (the grid's own
+    # error is smooth too), and here it is overwhelming.
+    assert profiles["misfit_above_noise"] and profiles["lack_of_fit"]["p_value"] < 1e-100
     assert result.residual_rms_nm > 5 * truth["noise_nm"]
     assert len(result.apex_um["run0"]) == 1 and not result.apex_drift_um_per_s
 
