@@ -139,6 +139,14 @@ def crossover_distance(viscosity, radius, omega, reduced_modulus_Pa):
 # --------------------------------------------------------------------------- public
 
 
+#: The largest grid on which G* comes from the eigen-decomposition of the Reynolds and
+#: film matrices: beyond it the eigenbasis loses accuracy (against one complex LU per
+#: point, a Kelvin-Voigt half-space at 10 and 160 Hz over 0.1-20 um: 4.4e-7 relative on
+#: 401 nodes, 5.7e-6 on 801, 4.6e-4 on 1601, where it also took 28 s against 2.6 s), and
+#: larger grids are solved directly.
+SPECTRAL_MAX_NODES = 1000
+
+
 def _matrix_for(scene: Contact, grid: RadialGrid, gap: float):
     """The film's matrix at gap D (concrete), or None (rigid); raises if traced."""
     s = _point_scales(scene, jnp.asarray(1.0), jnp.asarray(gap))
@@ -181,6 +189,7 @@ class ResponseModel(eqx.Module):
     approach_velocity: jax.Array | None = None  # m/s; None: held at rest
     base_gaps_m: jax.Array | None = None  # (G,) the distinct gaps (approach only)
     base_index: jax.Array | None = None  # (K,) int, into base_gaps_m
+    direct: bool = eqx.field(static=True, default=False)  # one LU per point, no spectra
 
     def __call__(self, scene: Contact, frequencies_Hz, approach_velocity=None):
         omegas = 2.0 * jnp.pi * jnp.asarray(frequencies_Hz, dtype=jnp.float64)
@@ -192,6 +201,10 @@ class ResponseModel(eqx.Module):
             v = self.approach_velocity if approach_velocity is None else approach_velocity
             return _approach_points(scene, omegas, self.base_index, self.base_gaps_m,
                                     jnp.asarray(v, dtype=jnp.float64), self.grid)
+        if self.direct:
+            sum_of = _direct_sum(self.grid)
+            return jax.vmap(lambda om, d: _point(scene, self.grid, om, d, sum_of))(
+                omegas, self.gaps_m)
         idx = self.spectrum_index
 
         def one(omega, gap, i):
@@ -224,6 +237,9 @@ def response_model(scene: Contact, gaps_m, grid: RadialGrid | None = None,
                    approach_velocity=None) -> ResponseModel:
     """Factor the film's matrices for the gaps ``gaps_m`` (m, concrete, shape (K,)).
 
+    On a grid of more than ``SPECTRAL_MAX_NODES`` nodes nothing is factored: each call
+    solves one complex system per point (the eigenbasis loses accuracy there).
+
     A half-space (or Kelvin-Voigt half-space, or rigid film) needs one factorisation per
     grid; a bonded layer one per distinct gap (its matrix depends on T / sqrt(2 R D)).
     With ``approach_velocity`` (m/s, approach positive; traced) nothing is factored:
@@ -236,6 +252,10 @@ def response_model(scene: Contact, gaps_m, grid: RadialGrid | None = None,
     if gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):
         raise SceneError(f"gaps must be positive finite numbers (m), got {gaps_m!r}")
     velocity = _check_velocity(approach_velocity)
+    if velocity is None and grid.n > SPECTRAL_MAX_NODES:
+        return ResponseModel(grid=grid, gaps_m=jnp.asarray(gaps),
+                             spectrum_index=jnp.zeros(gaps.size, dtype=jnp.int64),
+                             spectra=None, rigid_sum=0.0, direct=True)
     if velocity is not None:
         keys, index = np.unique(gaps, return_inverse=True)
         return ResponseModel(grid=grid, gaps_m=jnp.asarray(gaps),
@@ -284,8 +304,9 @@ def response(contact: Contact, frequencies_Hz, gaps_m, grid: RadialGrid | None =
         gaps_m: (G,) mean undeformed central gaps in m.
         grid: radial grid in units of sqrt(2 R D) (default ``default_response_grid()``).
         method: "spectral" (default: one eigen-decomposition per grid, or per gap for a
-            layer, then O(N) per point) or "solve" (one complex LU per point, batched;
-            works with traced film matrices, e.g. a traced layer thickness).
+            layer, then O(N) per point; on grids above ``SPECTRAL_MAX_NODES`` it solves
+            directly instead) or "solve" (one complex LU per point, batched; works with
+            traced film matrices, e.g. a traced layer thickness).
         approach_velocity: None (default: the state held at rest, p = w = 0), or the
             velocity V in m/s (approach positive, retraction negative; traced) of a slow
             approach through D: G* about its quasi-steady base state (the film dimpled
@@ -318,6 +339,8 @@ def response(contact: Contact, frequencies_Hz, gaps_m, grid: RadialGrid | None =
         index = np.broadcast_to(np.arange(gaps.size)[None, :], ff.shape).ravel()
         g = _approach_points(scene, jnp.asarray(2.0 * np.pi * ff.ravel()),
                              jnp.asarray(index), jnp.asarray(gaps), velocity, grid)
+    elif method == "spectral" and grid.n > SPECTRAL_MAX_NODES:
+        method = "solve"
     elif method == "spectral":
         try:
             model = response_model(scene, dd.ravel(), grid)

@@ -19,7 +19,7 @@ Cases (see tests/data/instrument/README.md):
   ``image``, ``line_drift``;
 * a dynamic SFA's G*(f, D): ``response_offset``, ``response_repeats``.
 
-Takes about 10 minutes on one core.
+Takes about 16 minutes (13 of CPU) on one core.
 """
 
 from __future__ import annotations
@@ -109,7 +109,7 @@ AFM_CASES = {
                         heights_m=(22.8157e-6, 28.7832e-6)),
     # Starting 1 um away with a large drag (about 4.6x the hydrodynamic force at first).
     "afm_near": dict(k=0.5, E=5e5, eta_s=0.0, h00_nm=1000.0, V_um_s=10.0,
-                     rate_hz=5000.0, mode="trigger", setpoint_N=4e-8,
+                     rate_hz=5000.0, mode="trigger", setpoint_N=2.5e-8,
                      b0=-1.5e-9, b1=3.0e-4, b2=8.0e-4, seed=12,
                      heights_m=(14.2031e-6, 17.6615e-6)),
     # Starting 10 um away: a long flat far field, a softer lever.
@@ -189,27 +189,33 @@ def write_afm_case(folder: Path, name: str, case: dict) -> None:
     h00, V, dt = case["h00_nm"] * 1e-9, V_nm * 1e-9, 1.0 / case["rate_hz"]
     k = case["k"]
     # 1. Where the approach ends (trigger) or contact begins: a fine-grid approach-only solve.
-    t_probe = 1.3 * h00 / V
-    probe_times = np.arange(int(t_probe / dt) + 1) * dt
-    (probe,), psol = _afm_solve(ej, case, [[probe_times[-1], V]], probe_times,
-                                GRID_NS[1:], allow_stop=True)
+    # It ends near where the motor has closed h00 plus the lever's deflection at the
+    # setpoint (or 10 % more than h00 for contact); run on 20 % longer until it is found.
+    trigger = case["mode"] == "trigger"
+    t_probe = (h00 + 3 * case["setpoint_N"] / k) / V if trigger else 1.1 * h00 / V
+    while True:
+        probe_times = np.arange(int(t_probe / dt) + 1) * dt
+        (probe,), psol = _afm_solve(ej, case, [[probe_times[-1], V]], probe_times,
+                                    GRID_NS[1:], allow_stop=True)
+        hit = (np.flatnonzero(probe[0] >= case["setpoint_N"]) if trigger else
+               np.flatnonzero(probe[1] <= case["contact_gap_nm"] * 1e-9))
+        if hit.size:
+            break
+        assert psol.finished, f"{name}: the probe solve stopped first: {psol.message}"
+        t_probe *= 1.2
     truth_extra = {}
-    if case["mode"] == "trigger":
-        reached = np.flatnonzero(probe[0] >= case["setpoint_N"])
-        assert reached.size, f"{name}: the setpoint is never reached ({psol.message})"
-        i_turn = int(reached[0])
-        t_turn = i_turn * dt
+    if trigger:
+        i_turn = int(hit[0])
+        t_turn = round(i_turn * dt, 12)
         n_ret = i_turn  # retract as far as the approach went
-        schedule = [[t_turn, V], [n_ret * dt, -V]]
+        schedule = [[t_turn, V], [t_turn, -V]]
         n_samples = i_turn + n_ret + 1
         segment = np.where(np.arange(n_samples) <= i_turn, 0, 1).astype(np.int64)
         solve_upto = n_samples
     else:
-        below = np.flatnonzero(probe[1] <= case["contact_gap_nm"] * 1e-9)
-        assert below.size, f"{name}: the gap never falls to the contact gap"
-        i_est = int(below[0])
+        i_est = int(hit[0])
         n_samples = int(np.ceil((i_est * dt + case["contact_extra_s"]) / dt)) + 1
-        schedule = [[(n_samples - 1) * dt, V]]
+        schedule = [[round((n_samples - 1) * dt, 12), V]]
         segment = np.zeros(n_samples, dtype=np.int64)
         solve_upto = i_est + 8  # the model is needed up to contact only
     times = np.arange(n_samples) * dt
@@ -368,7 +374,7 @@ def write_afm_case(folder: Path, name: str, case: dict) -> None:
         "noise_note": ("the force column is noise-free (to the file's 8 digits); add "
                        "noise_N of Gaussian noise per sample in tests"),
     }
-    if case["mode"] == "trigger":
+    if trigger:
         truth.update({"setpoint_N": case["setpoint_N"], "turnaround_s": float(t_turn),
                       "turnaround_index": i_turn,
                       "trigger_note": ("the approach stops at the first sample whose probe "
@@ -376,6 +382,9 @@ def write_afm_case(folder: Path, name: str, case: dict) -> None:
                                        "retract then travels as far, at the same speed")})
     truth.update(truth_extra)
     _write_json(folder / "truth.json", truth)
+    if truth["least_gap_nm"] < 10.0:
+        print(f"{name}: WARNING: the least gap {truth['least_gap_nm']:.1f} nm is below "
+              f"10 nm: lower the setpoint", flush=True)
     print(f"{name}: {n_samples} samples ({n_app} approach, {n_ret} retract) at "
           f"{case['rate_hz']:g} Hz, {int(sol.num_steps)} steps; peak probe force "
           f"{truth['peak_probe_force_N']:.4g} N, min {truth['min_probe_force_N']:.4g} N, "
