@@ -420,3 +420,23 @@ def test_command_writes_the_table_and_refuses_bad_input(tmp_path):
     assert "[film]" in no_film.stderr and "Traceback" not in no_film.stderr
     assert len(no_film.stderr.strip().splitlines()) == 1
     assert (out / "response.csv").exists()  # a refused run leaves the results
+
+
+def test_fine_grids_solve_directly():
+    # Above SPECTRAL_MAX_NODES the eigenbasis loses accuracy (4.6e-4 relative on 1601
+    # nodes, docs/response.md): response_model factors nothing there and solves each
+    # point, exactly what method="solve" gives.
+    from ehdjax._numerics.response import SPECTRAL_MAX_NODES, default_response_grid
+
+    contact = ej.Contact(ej.Fluid(0.05), ej.Sphere(3e-3),
+                         ej.KelvinVoigt(ej.HalfSpace(2e6, 0.5), 2000.0))
+    grid = default_response_grid(SPECTRAL_MAX_NODES + 1)
+    gaps = np.array([2e-7, 5e-6])
+    model = ej.response_model(contact, gaps, grid)
+    assert model.direct and model.spectra is None
+    direct = np.asarray(ej.response(contact, [40.0], gaps, grid, method="solve").G)[0]
+    # the same LU solves, compiled apart: round-off (1e-15 of |G*|) is all that differs
+    np.testing.assert_allclose(np.asarray(model(contact, np.array([40.0, 40.0]))), direct,
+                               rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(ej.response(contact, [40.0], gaps, grid).G)[0],
+                               direct, rtol=1e-12)

@@ -202,9 +202,7 @@ class ResponseModel(eqx.Module):
             return _approach_points(scene, omegas, self.base_index, self.base_gaps_m,
                                     jnp.asarray(v, dtype=jnp.float64), self.grid)
         if self.direct:
-            sum_of = _direct_sum(self.grid)
-            return jax.vmap(lambda om, d: _point(scene, self.grid, om, d, sum_of))(
-                omegas, self.gaps_m)
+            return _direct_points(scene, self.grid, omegas, self.gaps_m)
         idx = self.spectrum_index
 
         def one(omega, gap, i):
@@ -277,11 +275,28 @@ def response_model(scene: Contact, gaps_m, grid: RadialGrid | None = None,
                          spectra=spectra, rigid_sum=_rigid_sum(grid))
 
 
+# Bytes of complex matrices the direct route holds at once: points are solved in chunks
+# of this over 16 N^2 (at 1601 nodes, 720 points at once asked for 30 GB).
+_DIRECT_BYTES = 2**30
+
+
+def _direct_points(scene: Contact, grid: RadialGrid, omegas, gaps):
+    """One complex LU per point: vmapped within chunks, the chunks one after another."""
+    sum_of = _direct_sum(grid)
+    size = max(1, min(int(omegas.shape[0]), _DIRECT_BYTES // (16 * grid.n**2)))
+    count = -(-int(omegas.shape[0]) // size)
+    pad = count * size - int(omegas.shape[0])
+    om = jnp.concatenate([omegas, jnp.full(pad, omegas[0])]).reshape(count, size)
+    dd = jnp.concatenate([gaps, jnp.full(pad, gaps[0])]).reshape(count, size)
+    out = jax.lax.map(lambda c: jax.vmap(lambda o, d: _point(scene, grid, o, d, sum_of))(*c),
+                      (om, dd))
+    return out.reshape(-1)[:omegas.shape[0]]
+
+
 @functools.partial(jax.jit, static_argnames=("grid",))
 def _solve_points(scene: Contact, omegas, gaps, grid: RadialGrid):
-    """Direct route: one complex LU per point, vmapped over the K points."""
-    sum_of = _direct_sum(grid)
-    return jax.vmap(lambda om, d: _point(scene, grid, om, d, sum_of))(omegas, gaps)
+    """Direct route: one complex LU per point (``_direct_points``)."""
+    return _direct_points(scene, grid, omegas, gaps)
 
 
 @jax.jit
