@@ -214,3 +214,17 @@ def test_drag_that_changes_with_distance_is_said(tmp_path_factory):
     trend = result.baseline["curve"]["distance_trend_chi2"]
     assert trend > 28, trend
     assert any("follow the travel" in w for w in result.warnings), result.warnings
+
+
+def test_a_known_baseline_gives_h00_too(tmp_path):
+    # Every term fixed at its truth: nothing is projected out of the scan, which then
+    # compares the rigid sphere with the force itself.
+    truth = _truth("afm_trigger")
+    extra = "".join(f"{key} = {truth[name]!r}\n" for key, name in (
+        ("afm_force_offset_N", "force_offset_N"),
+        ("afm_baseline_slope_N_per_m", "virtual_deflection_N_per_m"),
+        ("afm_drag_N_s_per_m", "drag_N_s_per_m")))
+    run = fitting.load_experiment(_copy("afm_trigger", tmp_path, truth["noise_N"],
+                                        extra=extra)).runs[0]
+    assert run.baseline_terms == () and len(run.baseline_fixed) == 3
+    assert run.initial_gap_m * 1e9 == pytest.approx(truth["h00_nm"]["curve"], rel=0.05)

@@ -198,11 +198,11 @@ def _prefix_chi2(h00, t, f, travel, a, segments, viscosity, radius, stiffness, r
     """(C, n) chi^2 (N^2) of the first 1..n samples against the rigid sphere from each
     h00, after the least-squares baseline (columns ``a``) of those samples."""
     e = f[None, :] - rigid_forces(viscosity, radius, stiffness, segments, h00, t)
-    e = e - np.median(f)  # smaller sums to cancel (the offset column takes it back)
-    s = np.cumsum(e * e, axis=1)
     k = a.shape[1]
     if k == 0:
-        return s
+        return np.cumsum(e * e, axis=1)
+    e = e - np.median(f)  # smaller sums to cancel (the baseline's columns take it back)
+    s = np.cumsum(e * e, axis=1)
     scale = np.maximum(np.max(np.abs(a), axis=0), 1e-300)
     a = a / scale
     gram = np.cumsum(a[:, :, None] * a[:, None, :], axis=0)  # (n, k, k)
