@@ -424,10 +424,14 @@ def _as_schedule(pairs, source) -> tuple[tuple[float, float], ...]:
 
 def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float,
                    viscosity: float, stiffness: float | None) -> Run:
-    """A run read from an AFM instrument file (``ehdjax._afm``): its force is the data, its
-    recorded height the drive (reduced to a schedule). The force is fitted up to the first
-    sample above ``afm_max_force_N`` if given, and until the model's minimum gap falls to
-    ``fit_until_gap_nm`` (default without a force limit: the model's floor, 1 nm)."""
+    """A run read from an AFM instrument file (``afm.read_afm_curve``): its force is the
+    data, its recorded height the drive (reduced to a schedule). The baseline terms the
+    fit eliminates (``afm_baseline``) and those fixed by their keys (taken off the force
+    here) come with it; h00 and the first cut come from the approach with that baseline
+    unknown (``gap_from_approach``). The force is fitted up to the first sample above
+    ``afm_max_force_N`` over the estimated baseline if given, and until the model's
+    minimum gap falls to ``fit_until_gap_nm`` (default without a force limit: the model's
+    floor, 1 nm)."""
     from .afm import AfmError, read_afm_curve
     from .trajectory import simplify
 
