@@ -108,32 +108,39 @@ def test_trigger_curve_fitted_with_its_baseline(trigger):
     assert cut["samples"] == cut["of"] == truth["samples"]
 
 
-def test_trigger_error_bars_are_what_the_data_allow(trigger):
-    # The Fisher information at the truth, on the fit's final grid and cut, with the
-    # true noise: the reported standard errors of E and eta_s within 1.5x of it.
+def _fisher(experiment, result, truth) -> dict:
+    """Standard errors from the Fisher information at the truth, on the fit's final grid
+    and cut, with the true noise: {"E": Pa, "eta_s": Pa s (viscous truth only)}."""
     from fitting._data import data_set
     from fitting._model import Layout, Model, Tolerance, fit_grid, make_batch
 
-    experiment, result, truth = trigger
     final = fitting.fitted_experiment(experiment, result)
     runs = list(final.runs)
     data = data_set(runs, None, truth["noise_N"])
-    batch = make_batch(runs, data.weights())
-    layout = Layout(True, True, "free", (0,), 1)
-    model = Model(final, layout, batch, (0.0, 0.0), fit_grid(final, runs, result.grid_n),
-                  Tolerance(1e-6))
-    theta = np.array([math.log(truth["E_Pa"]), truth["eta_s_Pa_s"] / truth["E_Pa"],
-                      truth["h00_nm"]["curve"] - runs[0].initial_gap_m * 1e9])
+    viscous = truth["eta_s_Pa_s"] > 0
+    layout = (Layout(True, True, "free", (0,), 1) if viscous
+              else Layout(True, False, "fixed_tau", (0,), 1))
+    model = Model(final, layout, make_batch(runs, data.weights()), (0.0, 0.0),
+                  fit_grid(final, runs, result.grid_n), Tolerance(1e-6))
+    e, eta = truth["E_Pa"], truth["eta_s_Pa_s"]
+    theta = np.array([math.log(e)] + ([eta / e] if viscous else [])
+                     + [truth["h00_nm"]["curve"] - runs[0].initial_gap_m * 1e9])
     _, _, jac = model.jacobian(theta)
     sigma = truth["noise_N"] * data.weights()[1]  # residual units
     cov = sigma**2 * np.linalg.inv(jac.T @ jac)
-    e_fisher = truth["E_Pa"] * math.sqrt(cov[0, 0])
-    eta = truth["eta_s_Pa_s"]
-    tau = eta / truth["E_Pa"]
-    eta_fisher = math.sqrt(truth["E_Pa"]**2 * cov[1, 1] + eta**2 * cov[0, 0]
-                           + 2 * truth["E_Pa"] * eta * cov[0, 1]) if tau > 0 else None
-    assert 1 / 1.5 < result.young_modulus_stderr_Pa / e_fisher < 1.5
-    assert 1 / 1.5 < result.solid_viscosity_stderr_Pa_s / eta_fisher < 1.5
+    out = {"E": e * math.sqrt(cov[0, 0])}
+    if viscous:
+        out["eta_s"] = math.sqrt(e**2 * cov[1, 1] + eta**2 * cov[0, 0] + 2 * e * eta * cov[0, 1])
+    return out
+
+
+def test_trigger_error_bars_are_what_the_data_allow(trigger):
+    # The reported standard errors of E and eta_s within 1.5x of the Fisher information
+    # at the truth (the baseline eliminated, h00 free).
+    experiment, result, truth = trigger
+    fisher = _fisher(experiment, result, truth)
+    assert 1 / 1.5 < result.young_modulus_stderr_Pa / fisher["E"] < 1.5
+    assert 1 / 1.5 < result.solid_viscosity_stderr_Pa_s / fisher["eta_s"] < 1.5
 
 
 def test_trigger_noise_free_bias_is_a_fraction_of_an_error_bar(trigger, trigger_noise_free):
@@ -153,9 +160,11 @@ def test_trigger_noise_free_bias_is_a_fraction_of_an_error_bar(trigger, trigger_
 def test_a_curve_that_starts_close_is_fitted(tmp_path_factory):
     # 1 um away, the drag already several times the probe's force at the first samples:
     # no refusal, no initial_gap_nm needed.
-    _, result, truth = _fit(tmp_path_factory, "afm_near")
+    experiment, result, truth = _fit(tmp_path_factory, "afm_near")
     assert result.valid, result.warnings
     _within(result.young_modulus_Pa, truth["E_Pa"], result.young_modulus_stderr_Pa)
+    assert 1 / 1.5 < result.young_modulus_stderr_Pa / _fisher(experiment, result,
+                                                              truth)["E"] < 1.5
     _within(result.initial_gap_nm["curve"], truth["h00_nm"]["curve"],
             result.initial_gap_stderr_nm["curve"])
     for term, key in TERMS.items():

@@ -105,6 +105,33 @@ def test_line_scan_recovers_the_film_h00_and_each_apex(line_fit):
     assert result.noise_model_free_nm == pytest.approx(truth["noise_nm"], rel=0.15)
 
 
+def test_line_scan_error_bars_are_what_the_data_allow(line_fit):
+    # The Fisher information at the truth (the fit's final grid, the true 1 nm noise):
+    # E's and eta_s's reported errors within 1.5x of it, apexes and h00s free beside them.
+    import math
+
+    experiment, result, truth = line_fit
+    runs = list(experiment.runs)
+    layout = Layout(True, True, "free", (0, 1), 2, (), 0, ((0, 0, 0), (1, 0, 0)))
+    batch = make_batch(runs, data_set(runs, None, None).weights())
+    model = Model(experiment, layout, batch, (0.0, 0.0), fit_grid(experiment, runs,
+                                                                  result.grid_n),
+                  Tolerance(1e-6))
+    e, eta = truth["E_Pa"], truth["eta_s_Pa_s"]
+    theta = np.array([math.log(e), eta / e]
+                     + [truth["h00_nm"][r.name] - r.initial_gap_m * 1e9 for r in runs]
+                     + [truth["apex_x_um"][r.name] - r.apex_x_m * 1e6 for r in runs])
+    _, _, jac = model.jacobian(theta)
+    cov = truth["noise_nm"] ** 2 * np.linalg.inv(jac.T @ jac)  # residual units: nm
+    e_fisher = e * math.sqrt(cov[0, 0])
+    eta_fisher = math.sqrt(e**2 * cov[1, 1] + eta**2 * cov[0, 0] + 2 * e * eta * cov[0, 1])
+    assert 1 / 1.5 < result.young_modulus_stderr_Pa / e_fisher < 1.5
+    assert 1 / 1.5 < result.solid_viscosity_stderr_Pa_s / eta_fisher < 1.5
+    for k, run in enumerate(runs):
+        apex_fisher = math.sqrt(cov[4 + k, 4 + k])
+        assert 1 / 1.5 < result.apex_stderr_um[run.name][0] / apex_fisher < 1.5
+
+
 def test_line_scan_report_and_plots(line_fit, tmp_path):
     experiment, result, truth = line_fit
     from fitting._report import summary, write_plots, write_report
