@@ -103,13 +103,12 @@ def _trend(run, kept, residuals, jacobian, sigma2: float) -> float | None:
     drag proportional to travel would remove from the fit's final force residuals (both
     made orthogonal to the baseline and the model's own directions), or None without a
     drive that moves."""
-    cols = baseline_columns
-    travel = cols(("slope",), run.force_t_s, run.segments)[:, 0]
-    velocity = cols(("drag",), run.force_t_s, run.segments)[:, 0]
+    travel = baseline_columns(("slope",), run.force_t_s, run.segments)[:, 0]
+    velocity = baseline_columns(("drag",), run.force_t_s, run.segments)[:, 0]
     if not np.any(travel):
         return None
     extra = [travel**2] + ([velocity * travel] if "drag" in kept else [])
-    span = np.concatenate([cols(kept, run.force_t_s, run.segments), jacobian], axis=1)
+    span = np.concatenate([baseline_columns(kept, run.force_t_s, run.segments), jacobian], axis=1)
     span = span / np.maximum(np.linalg.norm(span, axis=0), 1e-300)
     u, sv, _ = np.linalg.svd(span, full_matrices=False)
     basis = u[:, sv > 1e-10 * sv[0]] if sv.size and sv[0] > 0 else u[:, :0]

@@ -12,6 +12,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .reynolds import drive_at, rigid_forces
+
 # Points whose time stamps differ by less than this belong to the same frame.
 _SAME_FRAME_S = 1e-9
 
@@ -116,7 +118,6 @@ class ApproachEstimate(NamedTuple):
     initial_gap_m: float  # h00, the rigid sphere's best start
     explained: int  # leading samples the rigid sphere and the baseline describe
     baseline_N: np.ndarray  # (Q,) the baseline fitted with it, at every sample given
-    noise_N: float  # the force noise it was judged by
 
 
 # Candidate starting gaps per decade of the scan, and its range (m).
@@ -143,8 +144,6 @@ def gap_from_approach(t_s, f_n, segments, baseline, viscosity: float, radius_m: 
     ``t_s`` (s, from the drive's start), ``f_n`` (N), ``segments`` = (durations s,
     velocities m/s). The fit frees h00; this is only where it starts.
     """
-    from .reynolds import drive_at, rigid_forces
-
     t, f = np.asarray(t_s, dtype=np.float64), np.asarray(f_n, dtype=np.float64)
     a_all = np.asarray(baseline, dtype=np.float64).reshape(t.size, -1)
     travel, velocity = drive_at(segments, t)
@@ -163,8 +162,7 @@ def gap_from_approach(t_s, f_n, segments, baseline, viscosity: float, radius_m: 
     for _ in range(_LEVELS):  # the scan, then twice around its best, 8x finer each time
         count = int(math.ceil(per_decade * math.log10(high / low))) + 1
         h00 = np.geomspace(low, high, count)
-        chi2 = _prefix_chi2(h00, t_a, f_a, x_a, a, segments, viscosity, radius_m,
-                            stiffness, rigid_forces)
+        chi2 = _prefix_chi2(h00, t_a, f_a, a, segments, viscosity, radius_m, stiffness)
         bad = chi2 / noise**2 > allowed
         bad[:, :k + 1] = False
         explained = np.where(bad.any(axis=1), np.argmax(bad, axis=1), n)
@@ -179,7 +177,7 @@ def gap_from_approach(t_s, f_n, segments, baseline, viscosity: float, radius_m: 
     window = slice(0, best_n)
     coef = np.linalg.lstsq(a[window], (f_a - model)[window], rcond=None)[0] if k else []
     return ApproachEstimate(gap, best_n, a_all @ np.asarray(coef) if k else
-                            np.zeros(t.size), noise)
+                            np.zeros(t.size))
 
 
 def _force_noise(f: np.ndarray) -> float:
@@ -194,7 +192,7 @@ def _force_noise(f: np.ndarray) -> float:
     return max(float(np.median(np.abs(d3))) / 0.6744897501960817 / math.sqrt(20.0), floor)
 
 
-def _prefix_chi2(h00, t, f, travel, a, segments, viscosity, radius, stiffness, rigid_forces):
+def _prefix_chi2(h00, t, f, a, segments, viscosity, radius, stiffness):
     """(C, n) chi^2 (N^2) of the first 1..n samples against the rigid sphere from each
     h00, after the least-squares baseline (columns ``a``) of those samples."""
     e = f[None, :] - rigid_forces(viscosity, radius, stiffness, segments, h00, t)

@@ -35,16 +35,8 @@ def rigid_gap(viscosity: float, radius: float, stiffness: float, segments, initi
     """The rigid sphere's gap x0 (m) at ``times`` (s, increasing, >= 0), from rest at
     ``initial_gap`` (m) at t = 0. ``segments``: (durations (S,) s, velocities (S,) m/s);
     viscosity Pa s, radius m, stiffness N/m."""
-    return rigid_gaps(viscosity, radius, stiffness, segments, np.asarray([initial_gap]),
-                      times)[0]
-
-
-def rigid_gaps(viscosity: float, radius: float, stiffness: float, segments, initial_gaps,
-               times) -> np.ndarray:
-    """``rigid_gap`` for several starting gaps at once: (C, T) gaps (m) for the C
-    ``initial_gaps`` (m) at the T ``times``; each step is done for all of them."""
-    x0, _ = _rigid(viscosity, radius, stiffness, segments, initial_gaps, times)
-    return x0
+    gaps, _ = _rigid(viscosity, radius, stiffness, segments, np.asarray([initial_gap]), times)
+    return gaps[0]
 
 
 def rigid_forces(viscosity: float, radius: float, stiffness: float, segments, initial_gaps,

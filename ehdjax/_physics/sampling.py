@@ -29,11 +29,8 @@ def gap_at_points(sol, radius, time_index, r_points, xp=None):
     """
     if xp is None:
         import jax.numpy as xp
-    r_nodes = sol.r
-    j = xp.clip(xp.searchsorted(r_nodes, r_points, side="right") - 1, 0, r_nodes.shape[0] - 2)
-    lam = (r_points - r_nodes[j]) / (r_nodes[j + 1] - r_nodes[j])
-    w = (1.0 - lam) * sol.w[time_index, j] + lam * sol.w[time_index, j + 1]
-    return sol.x0[time_index] + r_points**2 / (2.0 * radius) + w
+    return sol.x0[time_index] + r_points**2 / (2.0 * radius) + _deflection(
+        sol, time_index, r_points, xp)
 
 
 def gap_at_squared(sol, radius, time_index, r2_points, xp=None):
@@ -47,8 +44,13 @@ def gap_at_squared(sol, radius, time_index, r2_points, xp=None):
         import jax.numpy as xp
     positive = r2_points > 0
     r_points = xp.where(positive, xp.sqrt(xp.where(positive, r2_points, 1.0)), 0.0)
+    return sol.x0[time_index] + r2_points / (2.0 * radius) + _deflection(
+        sol, time_index, r_points, xp)
+
+
+def _deflection(sol, time_index, r_points, xp):
+    """The film's deflection w at each point, linear in r between grid nodes."""
     r_nodes = sol.r
     j = xp.clip(xp.searchsorted(r_nodes, r_points, side="right") - 1, 0, r_nodes.shape[0] - 2)
     lam = (r_points - r_nodes[j]) / (r_nodes[j + 1] - r_nodes[j])
-    w = (1.0 - lam) * sol.w[time_index, j] + lam * sol.w[time_index, j + 1]
-    return sol.x0[time_index] + r2_points / (2.0 * radius) + w
+    return (1.0 - lam) * sol.w[time_index, j] + lam * sol.w[time_index, j + 1]
