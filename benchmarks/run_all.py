@@ -37,6 +37,8 @@ SCRIPTS = {
     "thin_film": ("thin_film.py", [], ["--quick"]),
     "layer_fit_bias": ("layer_fit_bias.py", [], []),
     "response": ("bench_response.py", [], []),
+    "baseline": ("bench_baseline.py", ["--fits", "2"], ["--fits", "0"]),
+    "map": ("bench_map.py", [], ["--loop", "2"]),
 }
 
 
@@ -255,6 +257,31 @@ def write_results_md() -> str:
         from bench_commands import results_md_section
 
         lines += results_md_section(cm, _machine_line)
+
+    bl = _load("baseline")
+    if bl and bl.get("fit_s"):
+        free, known = bl["results"]["free"], bl["results"]["known"]
+        lines += ["## A free AFM baseline (`python benchmarks/bench_baseline.py --fits 2`)", "",
+                  f"Measured on {bl.get('machine', '?')}. The `afm_trigger` instrument curve "
+                  "(a Kelvin-Voigt film, offset, virtual deflection and drag in the record, "
+                  "50 pN of seeded noise), fitted with `fitting.fit` defaults, once with the "
+                  "three baseline terms free (variable projection) and once with all three "
+                  "fixed at their true values; interleaved, warm, medians:", "",
+                  "| | baseline free | baseline known | free / known |", "|---|---|---|---|",
+                  f"| one Jacobian evaluation (81 nodes) | {bl['evaluation_s']['free']:.4f} s | "
+                  f"{bl['evaluation_s']['known']:.4f} s | "
+                  f"{bl['ratio_free_over_known']['evaluation_s']:.2f} |",
+                  f"| the whole fit | {bl['fit_s']['free']:.2f} s | {bl['fit_s']['known']:.2f} s "
+                  f"| {bl['ratio_free_over_known']['fit_s']:.2f} |",
+                  f"| E (Pa) | {free['E_Pa']:.0f} +- {free['E_Pa_stderr']:.0f} | "
+                  f"{known['E_Pa']:.0f} +- {known['E_Pa_stderr']:.0f} | |", ""]
+
+    mp = _load("map")
+    if mp:
+        sys.path.insert(0, _HERE)
+        from bench_map import results_md_section
+
+        lines += results_md_section(mp)
 
     lines += ["## Other results", "",
               "- `benchmarks/STRESS.md`: extreme scenes (`python benchmarks/stress.py`).",

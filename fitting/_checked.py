@@ -94,7 +94,8 @@ def _fit_checked(ctx: _Context, name: str, layout: Layout, fixed, theta0,
             start = np.clip(raw.theta + unc.gauss_newton_shift(
                 raw.jacobian, raw.residuals, corr, raw.theta, lower, upper), lower, upper)
             if correction is not None and corr is correction[0]:
-                ctx.say("  (tau = 0: the elastic film's discretisation correction applies)")
+                ctx.say("  (tau = 0, where both films are one function: the other fit's "
+                        "discretisation correction applies)")
             ctx.say(f"  corrected for the discretisation (grids {n}, {_refined(n)}, "
                     f"{_refined(_refined(n))}):")
             fixed_fit = _minimise(ctx, model, start, lower, upper, offset=corr)
@@ -157,13 +158,20 @@ def _settle_elastic(ctx: _Context, fits: dict, layout: Layout, fixed) -> ModelFi
                     "Kelvin-Voigt fit's correction): its own numerical check skipped")
             return dataclasses.replace(el, estimated_loss=estimate)
     ctx.say("elastic film: numerical check")
-    return _fit_checked(ctx, "elastic", layout, fixed, el.minimum.theta)
+    # A Kelvin-Voigt fit that stayed at tau = 0 was corrected where it is the elastic
+    # film itself (it started at the elastic optimum): its correction is the elastic one.
+    k = kv.layout.index("tau_s")
+    at_zero = (kv.correction is not None and k is not None and kv.minimum.theta[k] <= 0
+               and (kv.minimum.theta - kv.numerical_shift)[k] <= 0)
+    return _fit_checked(ctx, "elastic", layout, fixed, el.minimum.theta,
+                        kv.correction if at_zero else None)
 
 
 def _off_boundary(minimum: Minimum, layout: Layout) -> bool:
-    """Whether a Kelvin-Voigt optimum left tau = 0 (else it is the elastic optimum)."""
+    """Whether a Kelvin-Voigt optimum left tau = 0 (else it is the elastic optimum); an
+    elastic film never does (it is the other film at tau = 0)."""
     k = layout.index("tau_s")
-    return k is None or minimum.theta[k] > 0
+    return k is not None and minimum.theta[k] > 0
 
 
 def _refined(n: int) -> int:
@@ -259,7 +267,8 @@ def _scan_model(ctx: _Context) -> Model:
     grid at a loose tolerance."""
     layout = Layout(True, False, "fixed_tau", (), len(ctx.runs))
     return Model(ctx.experiment, layout, ctx.batch, (0.0, 0.0), ctx.grid(61),
-                 Tolerance(1e-4, min_gap_m=ctx.min_gap_m), ctx.cache, ctx.response_for(61))
+                 Tolerance(1e-4, min_gap_m=ctx.min_gap_m), ctx.cache, ctx.response_for(61),
+                 ctx.lanes)
 
 
 def _scan_young_modulus(ctx: _Context) -> float:

@@ -22,14 +22,17 @@ class _Context:
     """What every model fit of one experiment shares: runs, batch, constants, timing."""
 
     def __init__(self, experiment: Experiment, runs, response_runs, settings: FitSettings,
-                 say, cache):
-        """``runs``: the time-domain runs (profiles, force); ``response_runs``: G*(f, D)."""
+                 say, cache, lanes=None):
+        """``runs``: the time-domain runs (profiles, force); ``response_runs``: G*(f, D);
+        ``lanes``: the ``fitting._lanes.Lanes`` this fit is one lane of, or None."""
         self.experiment, self.runs, self.settings, self.say = experiment, runs, settings, say
         self.response_runs = tuple(response_runs)
-        self.cache = cache
+        self.cache, self.lanes = cache, lanes
         self.data = _data.data_set(runs, settings.noise_nm, settings.force_noise_N,
                                    response_runs, settings.response_noise_N_per_m)
-        self.batch: Batch | None = make_batch(runs, self.data.weights()) if runs else None
+        self.batch: Batch | None = make_batch(
+            runs, self.data.weights(), lanes.shapes if lanes is not None else (0, 0, 0, 0)
+        ) if runs else None
         self.response = None
         self.n_response = 2 * sum(run.response_G.size for run in response_runs)
         if response_runs:
@@ -81,7 +84,7 @@ class _Context:
         m = Model(self.experiment, layout, self.batch, fixed,
                   self.grid(n) if grid is None else grid,
                   self.options(self.settings.rtol if rtol is None else rtol), self.cache,
-                  self.response_for(n))
+                  self.response_for(n), self.lanes)
         if track:
             self.models.append(m)
         return m

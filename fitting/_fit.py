@@ -22,6 +22,7 @@ The sequence (``fit``):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
@@ -48,7 +49,7 @@ from ._statistics import _likelihood_ratio, _summarise
 
 def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
         progress: Callable[[str], None] | None = None, cache=None,
-        keep_prediction: bool = False) -> FitResult:
+        keep_prediction: bool = False, lanes=None) -> FitResult:
     """Fit the film of ``experiment`` to its measured profiles and force curves (all runs
     jointly, each data type weighed by its own noise: ``fitting._data``).
 
@@ -57,6 +58,8 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     ``keep_prediction``: keep the headline model at its optimum in ``result.prediction``
     (to plot it), taken from the fit's own last evaluation there: what ``predict`` gives,
     on the fit's grid and at its tolerance, with no program of its own to build.
+    ``lanes``: the ``fitting._lanes.Lanes`` this fit is one lane of (``fit_map``: its
+    evaluations are made with the other lanes' in one call), or None.
 
     Raises ``ExperimentError`` when a run has no data to fit (profiles or force),
     ``RuntimeError`` when the model cannot simulate the runs at any start value.
@@ -71,7 +74,7 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     unchecked = cuts.active and settings.numerical_check
     try:
         result, timing, experiment = _passes(experiment, settings, say, cache, cuts,
-                                             unchecked, keep_prediction)
+                                             unchecked, keep_prediction, lanes)
     finally:
         cancel_pending()
     if cuts.active:
@@ -86,27 +89,43 @@ def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
     return result
 
 
-def _passes(experiment, settings, say, cache, cuts, unchecked, prediction):
+def _passes(experiment, settings, say, cache, cuts, unchecked, prediction, lanes):
     """The fit passes of ``fit`` (one, or more while force cuts move): (result, timing,
     the experiment as last cut)."""
-    result, timing = _fit_pass(
-        experiment, dataclasses.replace(settings, numerical_check=False) if unchecked
-        else settings, say, cache, prediction)
+    result, timing = _fit_pass(experiment, _placing(settings) if unchecked else settings,
+                               say, cache, prediction, lanes)
     while cuts.active and math.isfinite(result.young_modulus_Pa):
-        moves = cuts.moved(experiment, _model_cuts(experiment, result, cache), say)
+        # A lane traces the cut's solve outside the lane calls: one lane at a time, since
+        # tracing patches equinox's globals unless EQX_ON_ERROR=nan (``can_build_in_background``).
+        with lanes.serial if lanes is not None else contextlib.nullcontext():
+            found = _model_cuts(experiment, result, cache)
+        moves = cuts.moved(experiment, found, say)
         if not (moves or unchecked):
             break
         experiment = cuts.apply(experiment, moves, result)
         again, more = _fit_pass(experiment, cuts.restart(settings, result), say, cache,
-                                prediction)
+                                prediction, lanes)
         timing = [timing[0] + more[0], timing[1] + more[1]]
         result, unchecked = again, False
         cuts.fits += 1
     return result, timing, experiment
 
 
+def _placing(settings: FitSettings) -> FitSettings:
+    """The settings of a pass that only places the next force cut: no numerical check,
+    no eta_s bound, and the elastic film alone where the model is to be chosen (the cut
+    is where the model's gap reaches the floor, which a viscous term of the size the
+    choice could support moves by less than a sample; the next pass moves the cut again
+    if the chosen model puts it elsewhere)."""
+    model = settings.model
+    if model == "auto" and settings.solid_viscosity_fixed is None:
+        model = "elastic"
+    return dataclasses.replace(settings, numerical_check=False, viscosity_bound=False,
+                               model=model)
+
+
 def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache,
-              prediction: bool = False):
+              prediction: bool = False, lanes=None):
     """One fit of the experiment's data as they are cut: (result, [timing dict,
     evaluation times]). ``prediction``: keep the headline model (``RunPrediction``)."""
     for run in experiment.runs:
@@ -119,7 +138,7 @@ def _fit_pass(experiment: Experiment, settings: FitSettings, say, cache,
     response_runs = [run for run in experiment.runs if run.has_response]
     if not experiment.runs:
         raise ExperimentError(f"{experiment.path}: no run to fit")
-    ctx = _Context(experiment, runs, response_runs, settings, say, cache)
+    ctx = _Context(experiment, runs, response_runs, settings, say, cache, lanes)
     free_gap = settings.fit_initial_gap
     free_runs = tuple(i for i, run in enumerate(runs)
                       if (free_gap if free_gap is not None else not run.initial_gap_given))

@@ -147,9 +147,11 @@ class Batch(NamedTuple):
 _FRAME = Batch._fields.index("frame")
 
 
-def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
+def make_batch(runs, weights=(1e9, 1e12), shapes=(0, 0, 0, 0)) -> Batch:
     """Pad the runs' save times, motor programs and points to common lengths (padding is
-    masked). ``weights``: the residual units per metre of gap and per newton of force.
+    masked). ``weights``: the residual units per metre of gap and per newton of force;
+    ``shapes``: the least lengths (save times T, profile points P, force points Q,
+    segments S), so that the curves of a map share their programs (``_lanes``).
 
     Save times are padded as the commands pad theirs (``ehdjax.internal.simulate_runs``: bucketed to a
     power of two, extra times inside the run's span), so that shapes, and with them the
@@ -159,11 +161,12 @@ def make_batch(runs, weights=(1e9, 1e12)) -> Batch:
                                  segment_length)
 
     samplings = [sampling_for(run, 1.0) for run in runs]
-    n_t = bucket_length(max(s.times.size for s in samplings))
+    least_t, least_p, least_q, least_s = shapes
+    n_t = max(least_t, bucket_length(max(s.times.size for s in samplings)))
     has_h, has_f = any(r.has_profiles for r in runs), any(r.has_force for r in runs)
-    n_p = bucket_length(max(s.r_m.size for s in samplings)) if has_h else 0
-    n_q = bucket_length(max(s.force_index.size for s in samplings)) if has_f else 0
-    n_s = segment_length(max(run.segments[0].size for run in runs))
+    n_p = max(least_p, bucket_length(max(s.r_m.size for s in samplings))) if has_h else 0
+    n_q = max(least_q, bucket_length(max(s.force_index.size for s in samplings))) if has_f else 0
+    n_s = max(least_s, segment_length(max(run.segments[0].size for run in runs)))
     padded = []
     for run, s in zip(runs, samplings):
         if not s.times[-1] > 0:
@@ -551,9 +554,12 @@ class Model:
     """
 
     def __init__(self, experiment, layout: Layout, batch: Batch | None, fixed, grid, options,
-                 cache=None, response: tuple | None = None):
+                 cache=None, response: tuple | None = None, lanes=None):
         self.experiment, self.layout, self.batch, self.grid, self.options = (
             experiment, layout, batch, grid, options)
+        # ``fitting._lanes.Lanes`` when this fit is one lane of many (a force map): every
+        # evaluation then goes in one call with the other lanes' (None: alone).
+        self.lanes = lanes
         # (ResponseSpec, ResponseData) of the response runs, or None
         self.spec, self.response = (None, ()) if response is None else (
             response[0], tuple(response[1]))
@@ -628,7 +634,8 @@ class Model:
         that kind then waits for it instead of building its own."""
         from ehdjax.internal import can_build_in_background
 
-        if can_build_in_background():
+        # A lane's programs are built where the lanes meet (``Lanes.call``).
+        if self.lanes is None and can_build_in_background():
             shape = (self.layout.size,) if count is None else (count, self.layout.size)
             _compiled(kind, self.structure, self.layout, self.grid, self.options,
                       self.spec, self._args(np.zeros(shape)), self.cache, background=True)
@@ -641,9 +648,14 @@ class Model:
     def _call(self, kind, theta, batch=None):
         start = time.perf_counter()
         args = self._args(theta, batch)
-        program = _compiled(kind, self.structure, self.layout, self.grid, self.options,
-                            self.spec, args, self.cache)
-        out = jax.block_until_ready(program(*args))
+        if self.lanes is not None:
+            out = self.lanes.call(kind, _program_inputs(
+                kind, self.structure, self.layout, self.grid, self.options, self.spec,
+                args, self.cache), args)
+        else:
+            program = _compiled(kind, self.structure, self.layout, self.grid, self.options,
+                                self.spec, args, self.cache)
+            out = jax.block_until_ready(program(*args))
         self.evaluation_times.append(time.perf_counter() - start)
         out = out if isinstance(out, tuple) else (out,)
         return tuple(o if isinstance(o, tuple) else float(o) if o.ndim == 0 else np.asarray(o)

@@ -51,6 +51,9 @@ class FitSettings:
         rtol: the solver's tolerance (rtol = atol) in the fit; the check uses 1/100 of it.
         unroll_stages: the solver's ``SolverOptions.unroll_stages`` (False: a fit runs
             few evaluations, so a short compile matters more).
+        viscosity_bound: for an elastic headline, eta_s's 95 % upper bound from the
+            profile likelihood (True, default; 10-20 more evaluations); False leaves it
+            None (``fit_map``'s default: a map reports eta_s and its error).
     """
 
     model: str = "auto"
@@ -70,6 +73,7 @@ class FitSettings:
     step_tolerance: float = 0.01
     rtol: float = 1e-6
     unroll_stages: bool = False
+    viscosity_bound: bool = True
 
     def __post_init__(self):
         if self.model not in MODELS:

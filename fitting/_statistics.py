@@ -95,7 +95,8 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
                          f"{math.exp(bound):.3g} Pa")
     elif ie is not None:
         ident["E"] = {"identifiable": True}
-    upper_eta = _viscosity_upper_bound(ctx, fits, headline, sigma2)
+    upper_eta = (_viscosity_upper_bound(ctx, fits, headline, sigma2)
+                 if ctx.settings.viscosity_bound else None)
     if upper_eta is not None:
         ident["eta_s"] = {"identifiable": False, "upper_bound_95_Pa_s": upper_eta,
                           "note": "no viscous signature the data support: only an upper "

@@ -169,14 +169,17 @@ def profiled_loss(jac, res, index):
 
 
 def profile_bound(evaluate, theta, loss, rise, index, direction, first_step, lower, upper,
-                  max_expansions: int = 12, iterations: int = 6):
+                  max_expansions: int = 12, iterations: int = 6, tolerance: float = 0.02):
     """Where the profiled loss has risen by ``rise`` above ``loss`` (its value at the
     optimum ``theta``), walking parameter ``index`` in ``direction`` (+1 or -1).
 
     ``evaluate(theta) -> (loss, r, J)``. Each trial moves the other parameters along
     their conditional Gauss-Newton step, so the bound is that of the profile likelihood,
-    not of a slice through the optimum. Returns the parameter value, or +-inf when the
-    loss never reaches the target (the data do not bound the parameter that way).
+    not of a slice through the optimum. The search stops at a trial whose profiled loss
+    is within ``tolerance`` of ``rise`` from the target (a 95 % bound's chi^2 within 2 %:
+    the bound to about 1 % of its distance from the optimum, where the profile is
+    quadratic). Returns the parameter value, or +-inf when the loss never reaches the
+    target (the data do not bound the parameter that way).
     """
     theta = np.asarray(theta, dtype=float)
     target = loss + rise
@@ -213,6 +216,8 @@ def profile_bound(evaluate, theta, loss, rise, index, direction, first_step, low
         frac = f_in / (f_in - f_out) if f_in != f_out else 0.5
         x_mid = x_in + min(max(frac, 0.1), 0.9) * (x_out - x_in)
         f_mid, moved = at(x_mid)
+        if math.isfinite(f_mid) and abs(f_mid) <= tolerance * rise:
+            return float(x_mid)
         if not math.isfinite(f_mid) or f_mid >= 0:
             x_out, f_out = x_mid, (f_mid if math.isfinite(f_mid) else f_out)
         else:

@@ -37,6 +37,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("experiment", nargs="?", type=Path, help="experiment TOML file")
     p.add_argument("--example", action="store_true", help="fit the bundled synthetic example")
     add_output_arguments(p, plots="write no PNG plots")
+    add_fit_options(p)
+    return p
+
+
+def add_fit_options(p: argparse.ArgumentParser) -> None:
+    """The options that choose what a fit does (``_settings`` reads them): fit-modulus's
+    and fit-map's."""
     model = p.add_mutually_exclusive_group()
     model.add_argument("--elastic", action="store_true",
                        help="force the elastic film (default: chosen from the data)")
@@ -69,7 +76,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-iterations", type=_count, default=60,
                    help="iterations of each fit before it stops, not converged (default "
                         "60: a Kelvin-Voigt fit of an approach-only AFM curve took 45)")
-    return p
 
 
 def main(argv=None) -> int:

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SEGMENTS", "AfmCurve", "AfmError", "read_afm_curve"]
+__all__ = ["SEGMENTS", "AfmCurve", "AfmError", "AfmFile", "read_afm_curve", "read_afm_curves"]
 
 #: The accepted values of ``segment``.
 SEGMENTS = ("approach", "retract", "both")
@@ -107,31 +107,98 @@ def read_afm_curve(
     strictly increasing, a bad ``segment`` or ``index``, and when afmformats is not
     installed.
     """
-    path = Path(path)
+    path, fail = Path(path), _failing(path, where)
+    if index is not None:
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)):
+            raise fail(f"index must be a whole number, got {index!r}")
+        index = int(index)
+    curves = _open_curves(path, segment, fail)
+    with _quiet_loader_tracebacks():
+        curve, index = _pick_curve(curves, index, fail)
+    return _read_curve(curve, index, segment, path, fail)
+
+
+def read_afm_curves(path: str | Path, segment: str = "approach",
+                    where: str | None = None) -> "AfmFile":
+    """Every force-distance curve of an AFM file (a force map, a QI series, an .h5
+    holding several), opened once: ``AfmFile``, whose ``curve(k)`` reads curve k as
+    ``read_afm_curve(path, segment, index=k)`` does and whose ``position(k)`` gives
+    where on the sample it was taken. Raises :class:`AfmError` as ``read_afm_curve``."""
+    path, fail = Path(path), _failing(path, where)
+    curves = _open_curves(path, segment, fail)
+    if len(curves) == 0:
+        raise fail("afmformats found no curve in it")
+    return AfmFile(path, segment, curves, fail)
+
+
+class AfmFile:
+    """The curves of one AFM file, read on demand (``read_afm_curves``)."""
+
+    def __init__(self, path: Path, segment: str, curves, fail):
+        self.path, self.segment, self._curves, self._fail = path, segment, curves, fail
+
+    def __len__(self) -> int:
+        return len(self._curves)
+
+    def curve(self, k: int) -> AfmCurve:
+        with _quiet_loader_tracebacks():
+            curve, k = _pick_curve(self._curves, int(k), self._fail)
+        return _read_curve(curve, k, self.segment, self.path, self._fail)
+
+    def position(self, k: int) -> dict[str, Any]:
+        """Curve k's place in the map: ``ix``, ``iy`` (grid indices) and ``x_m``,
+        ``y_m`` (stage position, m) where the file records them, else None each."""
+        with _quiet_loader_tracebacks():
+            try:
+                meta = self._curves[int(k)].metadata
+                out = {}
+                for name, key in (("ix", "grid index x"), ("iy", "grid index y"),
+                                  ("x_m", "position x"), ("y_m", "position y")):
+                    value = meta[key] if key in meta else None
+                    out[name] = None if value is None else (
+                        int(value) if name in ("ix", "iy") else float(value))
+                return out
+            except (KeyboardInterrupt, SystemExit, GeneratorExit):
+                raise
+            except BaseException as exc:
+                raise self._fail(f"curve {k}: its position cannot be read "
+                                 f"({_library_message(exc, _import_afmformats(self._fail))})"
+                                 ) from None
+
+
+def _failing(path, where):
     label = f"{where}: {path}" if where else str(path)
 
     def fail(problem: str) -> AfmError:
         return AfmError(f"{label}: {problem}")
 
+    return fail
+
+
+def _open_curves(path: Path, segment: str, fail):
+    """afmformats' curve list of ``path`` (lazily read), with its errors as AfmError."""
     if not isinstance(segment, str) or segment not in SEGMENTS:
         raise fail(f"segment must be one of {', '.join(map(repr, SEGMENTS))}, "
                    f"got {segment!r}")
-    if index is not None:
-        if isinstance(index, bool) or not isinstance(index, (int, np.integer)):
-            raise fail(f"index must be a whole number, got {index!r}")
-        index = int(index)
     if not path.exists():
         raise fail("no such file")
     if not path.is_file():
         raise fail("not a file")
-
     afmformats = _import_afmformats(fail)
     _check_suffix(path, afmformats, fail)
-
     with _quiet_loader_tracebacks():
         try:
-            curves = afmformats.load_data(path)
-            curve, index = _pick_curve(curves, index, fail)
+            return afmformats.load_data(path)
+        except (KeyboardInterrupt, SystemExit, GeneratorExit):
+            raise
+        except BaseException as exc:  # afmformats' own errors derive from BaseException
+            raise fail(_library_message(exc, afmformats)) from None
+
+
+def _read_curve(curve, index: int, segment: str, path: Path, fail) -> AfmCurve:
+    """One afmformats curve's columns, checked, as an ``AfmCurve``."""
+    with _quiet_loader_tracebacks():
+        try:
             columns = list(curve.columns)
             missing = [c for c in (_TIME, _PIEZO, _FORCE, _SEGMENT) if c not in columns]
             if missing:
@@ -145,8 +212,7 @@ def read_afm_curve(
         except (KeyboardInterrupt, SystemExit, GeneratorExit):
             raise
         except BaseException as exc:  # afmformats' own errors derive from BaseException
-            raise fail(_library_message(exc, afmformats)) from None
-
+            raise fail(_library_message(exc, _import_afmformats(fail))) from None
     return _assemble(data, segment, path, metadata, index, fail)
 
 

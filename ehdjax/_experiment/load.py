@@ -71,11 +71,31 @@ def load_experiment(path: str | os.PathLike[str], *, require_runs: bool = True) 
     path = Path(path)
     doc = _read_toml(path)
     where = str(path)
+    viscosity, radius, stiffness, poisson, thickness_um = _apparatus(
+        doc, where, require_spring=require_runs or "spring" in doc)
+    tables = _run_tables(doc, where) if require_runs or doc.get("run") else []
+    runs = tuple(_parse_run(table, i, path, radius, viscosity, stiffness)
+                 for i, table in enumerate(tables, 1))
+    _warn_duplicate_names(runs, where)
+    return Experiment(
+        path=path,
+        viscosity_Pa_s=viscosity,
+        radius_m=radius,
+        stiffness_N_per_m=stiffness,
+        poisson_ratio=poisson,
+        thickness_m=None if thickness_um is None else thickness_um / 1e6,
+        runs=runs,
+    )
+
+
+def _apparatus(doc: Mapping[str, Any], where: str, require_spring: bool = True):
+    """The fluid, sphere, spring and film tables: (viscosity Pa s, radius m, stiffness
+    N/m or None, Poisson ratio, thickness um or None), checked."""
     _warn_unknown(doc, _TOP_KEYS, where, "top level")
 
     viscosity = _required(doc, "fluid", "viscosity_Pa_s", where)
     radius = _required(doc, "sphere", "radius_m", where)
-    if require_runs or "spring" in doc:
+    if require_spring:
         stiffness = _required(doc, "spring", "stiffness_N_per_m", where)
     else:
         stiffness = None
@@ -95,19 +115,7 @@ def load_experiment(path: str | os.PathLike[str], *, require_runs: bool = True) 
                   "real probes lie within 1e-7..1 m: is it in millimetres or micrometres "
                   "instead of metres?")
 
-    tables = _run_tables(doc, where) if require_runs or doc.get("run") else []
-    runs = tuple(_parse_run(table, i, path, radius, viscosity, stiffness)
-                 for i, table in enumerate(tables, 1))
-    _warn_duplicate_names(runs, where)
-    return Experiment(
-        path=path,
-        viscosity_Pa_s=viscosity,
-        radius_m=radius,
-        stiffness_N_per_m=stiffness,
-        poisson_ratio=poisson,
-        thickness_m=None if thickness_um is None else thickness_um / 1e6,
-        runs=runs,
-    )
+    return viscosity, radius, stiffness, poisson, thickness_um
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
@@ -423,7 +431,7 @@ def _as_schedule(pairs, source) -> tuple[tuple[float, float], ...]:
 
 
 def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float,
-                   viscosity: float, stiffness: float | None) -> Run:
+                   viscosity: float, stiffness: float | None, curve=None) -> Run:
     """A run read from an AFM instrument file (``afm.read_afm_curve``): its force is the
     data, its recorded height the drive (reduced to a schedule). The baseline terms the
     fit eliminates (``afm_baseline``) and those fixed by their keys (taken off the force
@@ -431,7 +439,8 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
     unknown (``gap_from_approach``). The force is fitted up to the first sample above
     ``afm_max_force_N`` over the estimated baseline if given, and until the model's
     minimum gap falls to ``fit_until_gap_nm`` (default without a force limit: the model's
-    floor, 1 nm)."""
+    floor, 1 nm). ``curve``: the ``AfmCurve`` already read (a map's, ``load_map``),
+    instead of the file ``afm`` names."""
     from .afm import AfmError, read_afm_curve
     from .trajectory import simplify
 
@@ -441,13 +450,15 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
     if clash:
         raise ExperimentError(f"{where}: afm gives the force and the drive; remove "
                               f"{', '.join(clash)}")
-    path = _data_path(table, "afm", where, toml_path)
-    segment = table.get("afm_segment", "approach")
-    curve_index = table.get("afm_index")
-    try:
-        curve = read_afm_curve(path, segment, where=f"{where}: afm", index=curve_index)
-    except AfmError as err:
-        raise ExperimentError(str(err)) from None
+    if curve is None:
+        path = _data_path(table, "afm", where, toml_path)
+        segment = table.get("afm_segment", "approach")
+        try:
+            curve = read_afm_curve(path, segment, where=f"{where}: afm",
+                                   index=table.get("afm_index"))
+        except AfmError as err:
+            raise ExperimentError(str(err)) from None
+    path = curve.source
     limit = _number(table, "afm_max_force_N", f"{where}: ", positive=True)
     t0 = float(curve.t_s[0])
     t_all = np.asarray(curve.t_s) - t0
