@@ -18,7 +18,7 @@ _EXPORTS = {
     "Experiment": "_experiment.model", "ExperimentError": "_experiment.model",
     "MODEL_GAP_FLOOR_M": "_experiment.model",
     "load_experiment": "_experiment.load",
-    "load_map": "_experiment.maps", "ForceMap": "_experiment.maps",
+    "load_map": "_experiment.maps",
     "cut_force": "_experiment.force_cut",
     "baseline_basis": "_experiment.baseline", "baseline_columns": "_experiment.baseline",
     "identifiable_terms": "_experiment.baseline", "BASELINE_UNITS": "_experiment.baseline",

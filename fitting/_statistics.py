@@ -255,7 +255,7 @@ def _viscosity_upper_bound(ctx: _Context, fits: dict, headline: str, sigma2: flo
     se_tau = standard_errors(m.jacobian, sigma2, free_all)[it]
     first = max(1.64 * se_tau, 1e-3 * ctx.t_scale) if math.isfinite(se_tau) else ctx.t_scale
     tau_u = unc.profile_bound(evaluate, m.theta, m.loss, unc.CHI2_ONE_SIDED_95 * sigma2, it,
-                              +1.0, first, kv.lower, kv.upper)
+                              +1.0, first, kv.lower, kv.upper, tolerance=0.02)
     log_e, _, _ = kv.layout.unpack(m.theta, kv.fixed, kv.layout.n_runs)
     return float(tau_u * math.exp(float(log_e)))
 

@@ -169,16 +169,16 @@ def profiled_loss(jac, res, index):
 
 
 def profile_bound(evaluate, theta, loss, rise, index, direction, first_step, lower, upper,
-                  max_expansions: int = 12, iterations: int = 6, tolerance: float = 0.02):
+                  max_expansions: int = 12, iterations: int = 6, tolerance: float = 0.0):
     """Where the profiled loss has risen by ``rise`` above ``loss`` (its value at the
     optimum ``theta``), walking parameter ``index`` in ``direction`` (+1 or -1).
 
     ``evaluate(theta) -> (loss, r, J)``. Each trial moves the other parameters along
     their conditional Gauss-Newton step, so the bound is that of the profile likelihood,
-    not of a slice through the optimum. The search stops at a trial whose profiled loss
-    is within ``tolerance`` of ``rise`` from the target (a 95 % bound's chi^2 within 2 %:
-    the bound to about 1 % of its distance from the optimum, where the profile is
-    quadratic). Returns the parameter value, or +-inf when the loss never reaches the
+    not of a slice through the optimum. With ``tolerance`` > 0 the search stops at a
+    trial whose profiled loss is within ``tolerance`` x ``rise`` of the target (0.02: a
+    95 % bound's chi^2 within 2 %, the bound to about 1 % of its distance from the
+    optimum where the profile is quadratic). Returns the parameter value, or +-inf when the loss never reaches the
     target (the data do not bound the parameter that way).
     """
     theta = np.asarray(theta, dtype=float)

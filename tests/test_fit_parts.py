@@ -107,6 +107,11 @@ def test_profile_bound_of_a_linear_model():
     bound = unc.profile_bound(evaluate, theta, loss, 2.7055, 1, +1.0, 0.1 * se[1],
                               np.full(2, -np.inf), np.full(2, np.inf))
     assert bound == pytest.approx(theta[1] + math.sqrt(2.7055) * se[1], rel=1e-6)
+    # Stopped once the profiled loss is within 2 % of the rise from its target (the
+    # eta_s bound's setting): the bound within 1 % of its distance from the optimum.
+    early = unc.profile_bound(evaluate, theta, loss, 2.7055, 1, +1.0, 0.1 * se[1],
+                              np.full(2, -np.inf), np.full(2, np.inf), tolerance=0.02)
+    assert abs(early - bound) < 0.01 * (bound - theta[1])
 
 
 @pytest.mark.parametrize("q", [2.0, math.sqrt(2.0)])

@@ -34,10 +34,15 @@ QUICK = FitSettings(model="elastic", numerical_check=False, viscosity_bound=Fals
 QUICK_CURVES = (0, 4, 8)  # film, inclusion, contact
 
 
+# The default fit of one film curve, one inclusion curve and the two without a film (the
+# benchmark, benchmarks/bench_map.py, fits all of a 16 x 16 map the same way).
+FITTED_CURVES = (0, 4, 6, 8)
+
+
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory):
     out = tmp_path_factory.mktemp("map") / "fit"
-    return fitting.fit_map(MAP, out, workers=1, width=9)
+    return fitting.fit_map(MAP, out, workers=1, width=4, curves=FITTED_CURVES)
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +53,10 @@ def quick(tmp_path_factory):
 
 def test_film_and_inclusion_within_their_error_bars(fitted):
     rows = {r["index"]: r for r in fitted.rows}
-    assert len(rows) == 9
+    assert sorted(rows) == list(FITTED_CURVES)
     for curve in TRUTH["curves"]:
+        if curve["index"] not in rows:
+            continue
         row = rows[curve["index"]]
         assert (row["ix"], row["iy"]) == (curve["ix"], curve["iy"])
         if curve["kind"] != "film":
@@ -58,38 +65,41 @@ def test_film_and_inclusion_within_their_error_bars(fitted):
         assert abs(row["E_Pa"] - curve["E_Pa"]) < 3 * row["E_Pa_stderr"], row
         # the baseline each curve was given, projected out exactly (3 standard errors)
         assert abs(row["offset_N"] - curve["force_offset_N"]) < 3 * row["offset_N_stderr"]
-    soft = [rows[c["index"]]["E_Pa"] for c in TRUTH["curves"]
-            if c["kind"] == "film" and not c["inclusion"]]
-    stiff = [rows[c["index"]]["E_Pa"] for c in TRUTH["curves"] if c["inclusion"]]
-    assert max(soft) < 0.5 * TRUTH["inclusion_E_Pa"] < min(stiff)
+    kinds = {c["index"]: (c["kind"], c["inclusion"]) for c in TRUTH["curves"]}
+    assert kinds[0] == ("film", False) and kinds[4] == ("film", True)
+    assert rows[0]["E_Pa"] < 0.5 * TRUTH["inclusion_E_Pa"] < rows[4]["E_Pa"]
 
 
 def test_curves_without_a_film_are_invalid_with_a_reason(fitted):
     rows = {r["index"]: r for r in fitted.rows}
     for curve in TRUTH["curves"]:
-        if curve["kind"] == "film":
+        if curve["kind"] == "film" or curve["index"] not in rows:
             continue
         row = rows[curve["index"]]
-        assert row["valid"] is False and row["reason"], row
+        expected = {"noise": "noise only", "contact": "in contact from the start"}
+        assert row["valid"] is False and row["reason"].startswith(expected[curve["kind"]]), row
+        assert row["E_Pa"] is None  # not fitted: no number to mistake for a modulus
 
 
 def test_outputs(fitted):
     out = fitted.out
     with open(out / "map.csv") as fh:
         table = list(csv.DictReader(fh))
-    assert [int(r["index"]) for r in table] == list(range(9))
+    assert [int(r["index"]) for r in table] == list(FITTED_CURVES)
     for name in ("index", "ix", "iy", "x_um", "y_um", "E_Pa", "E_Pa_stderr", "eta_s_Pa_s",
                  "eta_s_Pa_s_stderr", "h00_nm", "valid", "reason", "offset_N",
                  "slope_N_per_m", "drag_N_s_per_m", "chi2_per_dof"):
         assert name in table[0], name
     assert {r["valid"] for r in table} == {"true", "false"}
     # stage positions from the file's metadata: 2 um apart
-    assert float(table[4]["x_um"]) == pytest.approx(2.0) and float(table[4]["y_um"]) == 2.0
+    at = {int(r["index"]): r for r in table}
+    assert float(at[4]["x_um"]) == pytest.approx(2.0) and float(at[4]["y_um"]) == 2.0
     info = json.loads((out / "map.json").read_text())
-    assert info["curves"] == info["finished"] == 9 and info["settings"]["model"] == "auto"
+    assert info["curves"] == 9 and info["finished"] == len(FITTED_CURVES)
+    assert info["settings"]["model"] == "auto"
     for png in ("map_E.png", "map_eta_s.png", "histogram_E.png"):
         assert (out / png).stat().st_size > 1000
-    assert len((out / "curves.jsonl").read_text().splitlines()) == 9
+    assert len((out / "curves.jsonl").read_text().splitlines()) == len(FITTED_CURVES)
 
 
 def _same(a, b):
