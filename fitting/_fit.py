@@ -18,6 +18,9 @@ The sequence (``fit``):
    bound from the profile likelihood.
 6. **Honesty**: the residual rms against the noise estimated without the model
    (``misfit``), convergence, bounds for parameters the data cannot pin.
+
+A force curve fitted until the model's gap reaches a floor first gets a pass that only
+places the cut (``_placing``: the elastic film, unchecked), then the passes above.
 """
 
 from __future__ import annotations
@@ -96,7 +99,8 @@ def _passes(experiment, settings, say, cache, cuts, unchecked, prediction, lanes
                                say, cache, prediction, lanes)
     while cuts.active and math.isfinite(result.young_modulus_Pa):
         # A lane traces the cut's solve outside the lane calls: one lane at a time, since
-        # tracing patches equinox's globals unless EQX_ON_ERROR=nan (``can_build_in_background``).
+        # tracing patches equinox's globals unless EQX_ON_ERROR=nan
+        # (``can_build_in_background``).
         with lanes.serial if lanes is not None else contextlib.nullcontext():
             found = _model_cuts(experiment, result, cache)
         moves = cuts.moved(experiment, found, say)

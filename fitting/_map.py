@@ -76,8 +76,10 @@ def fit_map(path, out, settings: FitSettings = MAP_SETTINGS, *, workers: int | N
     ``scheduler``: a Dask scheduler address (or a ``distributed.Client``) to fit on
     instead; ``width``: curves fitted together per lane call; ``cache``: the folder of
     compiled programs (``ehdjax.internal.cache_dir()``); ``progress``: receives a line per
-    finished chunk (done, rate, time left); ``stop_after``: stop once that many curves are
-    finished (what a killed map leaves; for tests).
+    finished chunk (done, rate, time left); ``plots``: draw the heat maps and histogram;
+    ``curves``: the indices to fit (None: all; a few first, to try the settings);
+    ``stop_after``: stop once that many of them are finished (what a killed map leaves;
+    for tests). The default ``settings`` are ``MAP_SETTINGS``.
 
     ``out`` may hold an earlier fit of the same map with the same settings: its finished
     curves are kept and the others fitted. Raises ``MapError`` when ``out`` holds
@@ -89,10 +91,10 @@ def fit_map(path, out, settings: FitSettings = MAP_SETTINGS, *, workers: int | N
     say = progress or (lambda text: None)
     force_map = load_map(path)
     out = Path(out)
+    wanted = _selected(curves, len(force_map))
     identity = _identity(force_map, settings, width)
     done = _resume(out, identity)
     store = out / "curves.jsonl"
-    wanted = _selected(curves, len(force_map))
     todo = [k for k in wanted if k not in done]
     shapes = _shapes(force_map)
     say(f"map {path}: {len(force_map)} curves ({force_map.shape[0]} x {force_map.shape[1]}), "

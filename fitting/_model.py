@@ -165,7 +165,8 @@ def make_batch(runs, weights=(1e9, 1e12), shapes=(0, 0, 0, 0)) -> Batch:
     n_t = max(least_t, bucket_length(max(s.times.size for s in samplings)))
     has_h, has_f = any(r.has_profiles for r in runs), any(r.has_force for r in runs)
     n_p = max(least_p, bucket_length(max(s.r_m.size for s in samplings))) if has_h else 0
-    n_q = max(least_q, bucket_length(max(s.force_index.size for s in samplings))) if has_f else 0
+    n_q = (max(least_q, bucket_length(max(s.force_index.size for s in samplings)))
+           if has_f else 0)
     n_s = max(least_s, segment_length(max(run.segments[0].size for run in runs)))
     padded = []
     for run, s in zip(runs, samplings):

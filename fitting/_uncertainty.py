@@ -178,8 +178,8 @@ def profile_bound(evaluate, theta, loss, rise, index, direction, first_step, low
     not of a slice through the optimum. With ``tolerance`` > 0 the search stops at a
     trial whose profiled loss is within ``tolerance`` x ``rise`` of the target (0.02: a
     95 % bound's chi^2 within 2 %, the bound to about 1 % of its distance from the
-    optimum where the profile is quadratic). Returns the parameter value, or +-inf when the loss never reaches the
-    target (the data do not bound the parameter that way).
+    optimum where the profile is quadratic). Returns the parameter value, or +-inf when
+    the loss never reaches the target (the data do not bound the parameter that way).
     """
     theta = np.asarray(theta, dtype=float)
     target = loss + rise

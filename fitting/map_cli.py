@@ -92,8 +92,9 @@ def _run(args) -> int:
     except (ExperimentError, MapError) as err:
         raise UsageError(str(err)) from None
     except KeyboardInterrupt:
-        print(f"fit-map: interrupted; the finished curves are kept in {args.out}/curves.jsonl: "
-              "run the same command again to continue", file=sys.stderr)
+        print(f"fit-map: interrupted; the finished curves are kept in "
+              f"{args.out}/curves.jsonl: run the same command again to continue",
+              file=sys.stderr)
         return 130
     info = result.info
     print(f"{info['finished']} curves, {info['valid']} valid, {result.fitted} fitted now in "
