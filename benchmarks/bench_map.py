@@ -142,11 +142,30 @@ def results_md_section(r: dict) -> list:
         lines.append("")
     if fm and fm.get("accuracy"):
         a = fm["accuracy"]
+        z = [float(x) for x in a.get("z_scores", [])]
+        spread = ""
+        if z:
+            mean = sum(z) / len(z)
+            sd = (sum((x - mean) ** 2 for x in z) / max(len(z) - 1, 1)) ** 0.5
+            spread = (f" (E - truth in standard errors: mean {mean:.2f}, standard deviation "
+                      f"{sd:.2f}, largest {max(abs(x) for x in z):.2f}: the error bars are "
+                      "what the scatter is)")
         lines.append(f"The map against its truth: {a['film_valid']} of {a['film_curves']} film "
                      f"curves valid, {a['film_within_3se']} of them with E within 3 standard "
-                     f"errors; {a['no_film_invalid']} of the {a['no_film_curves']} curves "
-                     "without a film marked invalid.")
+                     f"errors{spread}; {a['no_film_invalid']} of the {a['no_film_curves']} "
+                     "curves without a film marked invalid, each with its reason.")
         lines.append("")
+    lines += [
+        "Where the time goes: a curve costs its fit, about 5 s of one core (a few dozen "
+        "Jacobian evaluations of 0.06-0.08 s on 96 nodes, the numerical check's residuals "
+        "on 161, 321 and a wider grid, once), in a map as alone: the lanes share the "
+        "compiled programs and their calls, not the arithmetic, since on a CPU the lanes "
+        "of a call are solved one after the other (vmap was slower than a loop: Sweeps, "
+        "above). So fit-map's gain over the loop is the loop's process start and program "
+        "loading (about 4 s of each warm curve) and the second core; 10x would need the "
+        "curve's solve itself about 3x cheaper (a W-method reusing one LU over several "
+        "steps is the lever), or an accelerator, on which the same lane program vmaps.",
+        ""]
     return lines
 
 

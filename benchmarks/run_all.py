@@ -274,7 +274,13 @@ def write_results_md() -> str:
                   f"| the whole fit | {bl['fit_s']['free']:.2f} s | {bl['fit_s']['known']:.2f} s "
                   f"| {bl['ratio_free_over_known']['fit_s']:.2f} |",
                   f"| E (Pa) | {free['E_Pa']:.0f} +- {free['E_Pa_stderr']:.0f} | "
-                  f"{known['E_Pa']:.0f} +- {known['E_Pa_stderr']:.0f} | |", ""]
+                  f"{known['E_Pa']:.0f} +- {known['E_Pa_stderr']:.0f} | |", "",
+                  "The projection is one product with a fixed (Q, 3) matrix per run and "
+                  "evaluation, so a free baseline costs what the noise of the measurement "
+                  "does (the bound asked for: 1.3x). The first (cold) fit of each is not "
+                  "comparable: the free one ran first and built the programs both use "
+                  f"({bl['cold_s']['fit_free']:.0f} s against "
+                  f"{bl['cold_s']['fit_known']:.0f} s).", ""]
 
     mp = _load("map")
     if mp:

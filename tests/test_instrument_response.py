@@ -23,12 +23,17 @@ import fitting
 DATA = Path(__file__).parent / "data" / "instrument" / "response_offset"
 
 
-def _copy(folder: Path, noise: float, seed: int = 0, extra: str = "") -> Path:
+def _copy(folder: Path, noise: float, seed: int = 0, extra: str = "", every: int = 1) -> Path:
+    """The case in ``folder`` with Gaussian noise on G' and G''; ``every``: keep every
+    so-many distances only (fewer points, a cheaper numerical check)."""
     rows = (DATA / "g.csv").read_text().splitlines()
     rng = np.random.default_rng(seed)
+    kept = set(sorted({float(row.split(",")[1]) for row in rows[1:]})[::every])
     out = [rows[0]]
     for row in rows[1:]:
         f, d, g_re, g_im = row.split(",")
+        if float(d) not in kept:
+            continue
         out.append(f"{f},{d},{float(g_re) + noise * rng.standard_normal():.9e},"
                    f"{float(g_im) + noise * rng.standard_normal():.9e}")
     (folder / "g.csv").write_text("\n".join(out) + "\n")
@@ -123,8 +128,10 @@ def test_bad_origin_keys_are_refused(tmp_path, extra, message):
 def test_an_unmodelled_origin_is_a_misfit(tmp_path):
     # The origin held at the instrument's zero, 15 nm off, at 0.1 % noise: the residuals
     # keep the offset's smooth structure along each frequency's log D (p ~ 1e-49 measured)
-    # as well as an rms 1.9x the noise: NOT A RESULT, never a wide error bar.
-    path = _copy(tmp_path, 0.1 * TRUTH["noise_N_per_m"], extra="distance_offset_nm = 0.0\n")
+    # as well as an rms 1.9x the noise: NOT A RESULT, never a wide error bar. Every other
+    # distance is enough for that (half the points).
+    path = _copy(tmp_path, 0.1 * TRUTH["noise_N_per_m"], extra="distance_offset_nm = 0.0\n",
+                 every=2)
     result = fitting.fit(fitting.load_experiment(path))
     entry = result.data["response"]
     assert not result.valid and result.misfit
@@ -135,13 +142,20 @@ def test_an_unmodelled_origin_is_a_misfit(tmp_path):
 def test_repeated_points_give_the_noise_by_themselves(tmp_path):
     # Every (f, D) recorded three times (``response_repeats``): the misfit test's noise is
     # the pure error among repeats (no model, no smoothness assumed), the origin fitted.
+    # Every other distance of the file's 40 (20 per frequency, 60 points a series, 40
+    # pure-error degrees of freedom): the numerical check's direct G* solves on 1601 nodes
+    # are most of this test's time.
     source = DATA.parent / "response_repeats"
     truth = json.loads((source / "truth.json").read_text())
     rng = np.random.default_rng(2)
     rows = (source / "g.csv").read_text().splitlines()
+    distances = sorted({float(row.split(",")[1]) for row in rows[1:]})
+    kept = set(distances[::2])
     out = [rows[0]]
     for row in rows[1:]:
         f, d, g_re, g_im = row.split(",")
+        if float(d) not in kept:
+            continue
         noise = truth["noise_N_per_m"]
         out.append(f"{f},{d},{float(g_re) + noise * rng.standard_normal():.9e},"
                    f"{float(g_im) + noise * rng.standard_normal():.9e}")

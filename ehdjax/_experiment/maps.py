@@ -142,11 +142,24 @@ def load_map(path) -> ForceMap:
     out = ForceMap(path, (viscosity, radius, stiffness, poisson,
                           None if thickness_um is None else thickness_um / 1e6),
                    table, files, np.zeros(0, dtype=np.int64), *(np.zeros(0),) * 5)
+    from .afm import AfmError
+
     rows: list[tuple[int, int, dict[str, Any], int]] = []
+    unknown = {"ix": None, "iy": None, "x_m": None, "y_m": None}
     for f, name in enumerate(files):
         opened = out._file(name)
         for i in range(len(opened)):
-            rows.append((f, i, opened.position(i), len(opened.curve(i))))
+            # A curve that cannot be read is listed (0 samples) and fails alone, with its
+            # reason, when it is fitted: one bad curve does not stop a map.
+            try:
+                samples = len(opened.curve(i))
+            except AfmError:
+                samples = 0
+            try:
+                position = opened.position(i)
+            except AfmError:
+                position = unknown
+            rows.append((f, i, position, samples))
     out.in_file = np.asarray([i for _, i, _, _ in rows], dtype=np.int64)
     out._file_index = np.asarray([f for f, _, _, _ in rows], dtype=np.int64)
     out.samples = np.asarray([n for _, _, _, n in rows], dtype=np.int64)
