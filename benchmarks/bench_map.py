@@ -174,7 +174,8 @@ def _accuracy(csv_path: Path, truth: dict) -> dict:
     3 standard errors, the curves without a film marked invalid."""
     import csv
 
-    rows = {int(r["index"]): r for r in csv.DictReader(open(csv_path))}
+    with open(csv_path) as fh:
+        rows = {int(r["index"]): r for r in csv.DictReader(fh)}
     out = {"film_within_3se": 0, "film_curves": 0, "film_valid": 0,
            "no_film_invalid": 0, "no_film_curves": 0, "z_scores": []}
     for c in truth["curves"]:

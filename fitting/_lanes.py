@@ -85,11 +85,11 @@ class Lanes:
             t.join()
         return results
 
-    def call(self, kind: str, inputs: dict, args: tuple):
+    def call(self, inputs: dict, args: tuple):
         """The single-lane program ``inputs`` (``_program_inputs``) at ``args`` (theta,
         batch, apparatus, fixed, resp), evaluated in a lane call with every other
         waiting evaluation of the same program."""
-        request = _Request(kind, inputs, args)
+        request = _Request(inputs, args)
         with self._lock:
             self._pending.append(request)
             ready = self._ready()
@@ -156,8 +156,8 @@ class Lanes:
 
 
 class _Request:
-    def __init__(self, kind, inputs, args):
-        self.kind, self.inputs, self.args = kind, inputs, args
+    def __init__(self, inputs, args):
+        self.inputs, self.args = inputs, args
         self.done = threading.Event()
         self.out, self.error = None, None
 

@@ -360,8 +360,18 @@ def _row(force_map, k: int, outcome) -> dict:
             row[column], row[column + "_stderr"] = entry.get("value"), entry.get("stderr")
     reason = _invalid_reason(result)
     row["valid"], row["reason"] = reason is None, reason or ""
-    return json.loads(json.dumps(row, default=float).replace("NaN", "null")
-                      .replace("-Infinity", "null").replace("Infinity", "null"))
+    # JSON has no NaN or infinity: a number that could not be formed is null (empty in
+    # map.csv), never a string a reader would take for a value.
+    return {key: _finite(value) for key, value in row.items()}
+
+
+def _finite(value):
+    if isinstance(value, (bool, str)) or value is None:
+        return value
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    value = float(value)
+    return value if math.isfinite(value) else None
 
 
 def _invalid_reason(result) -> str | None:

@@ -650,7 +650,7 @@ class Model:
         start = time.perf_counter()
         args = self._args(theta, batch)
         if self.lanes is not None:
-            out = self.lanes.call(kind, _program_inputs(
+            out = self.lanes.call(_program_inputs(
                 kind, self.structure, self.layout, self.grid, self.options, self.spec,
                 args, self.cache), args)
         else:

@@ -154,14 +154,15 @@ def test_dask_gives_the_same_map(quick, tmp_path):
 
 def test_lanes_give_the_single_fit(quick):
     # A curve fitted in a lane is the curve fitted alone (the same data, model and
-    # shapes): the lanes share evaluations, not results.
+    # shapes): the lanes share evaluations, not results. Measured identical to the last
+    # digit; 1e-12 leaves room only for another rounding of the same arithmetic.
     from ehdjax.internal import load_map
 
     experiment = load_map(MAP).experiment(4)
     alone = fitting.fit(experiment, QUICK)
     row = {r["index"]: r for r in quick.rows}[4]
-    assert alone.young_modulus_Pa == pytest.approx(row["E_Pa"], rel=1e-6)
-    assert alone.young_modulus_stderr_Pa == pytest.approx(row["E_Pa_stderr"], rel=1e-4)
+    assert alone.young_modulus_Pa == pytest.approx(row["E_Pa"], rel=1e-12)
+    assert alone.young_modulus_stderr_Pa == pytest.approx(row["E_Pa_stderr"], rel=1e-12)
 
 
 def test_the_command(quick, tmp_path, capsys):
