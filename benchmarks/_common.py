@@ -1,8 +1,10 @@
-"""What the figure scripts share: the process's settings before JAX starts, and the end
-of a log-scale plot."""
+"""What the figure scripts share: the process's settings before JAX starts, the timing
+scripts' options, the tolerance labels of an error-against-time plot, and the end of a
+log-scale plot."""
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
@@ -21,6 +23,25 @@ def prepare() -> None:
 
     matplotlib.use("Agg")
     sys.path.insert(0, ROOT)
+
+
+def timing_parser(doc: str, *, quick_help: str, repeats_help: str) -> argparse.ArgumentParser:
+    """A parser of the timing scripts' options: ``--quick``, ``--repeats`` (None: the
+    script's default) and ``--out`` (default ``benchmarks/results``); ``doc``'s first
+    paragraph describes the script."""
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help=quick_help)
+    ap.add_argument("--repeats", type=int, default=None, help=repeats_help)
+    ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results"),
+                    help="output folder")
+    return ap
+
+
+def annotate_tolerances(ax, rows, xs, ys, *, fontsize: int) -> None:
+    """Each point ``(xs[i], ys[i])`` labelled with ``rows[i]["rtol"]``, up and right of it."""
+    for r, xi, yi in zip(rows, xs, ys):
+        ax.annotate(f"{r['rtol']:.0e}", (xi, yi), fontsize=fontsize, xytext=(3, 3),
+                    textcoords="offset points")
 
 
 def save_log_plot(fig, ax, path, *, dpi: int, legend_size: int) -> None:

@@ -7,7 +7,7 @@ dynamics and its Jacobian in numpy, then integrates with ``scipy.integrate.solve
 ehdjax's ODE: both integrate the same equations on the same grid, so at tight tolerance
 they must agree to round-off of the integrators.
 
-Nondimensional model (Davis, Serayssol & Hinch scales, see ``ehdjax/_scales.py``)::
+Nondimensional model (Davis, Serayssol & Hinch scales, see ``ehdjax/_physics/scales.py``)::
 
     gap H = h00 (m), radius L = sqrt(2 R h00) (m), time T = h00 / V (s),
     pressure P = 12 eta L^2 V / H^3 (Pa), force P L^2 (N).

@@ -67,8 +67,10 @@ def _model(experiment):
     """The fit's elastic-film Jacobian program on its first grid, at a start theta."""
     import math
 
-    from fitting._data import data_set
-    from fitting._model import Layout, Model, Tolerance, fit_grid, make_batch
+    from fitting._statistics.noise import data_set
+    from fitting._residuals.batch import fit_grid, make_batch
+    from fitting._residuals.model import Model, Tolerance
+    from fitting._residuals.parameters import Layout
 
     runs = list(experiment.runs)
     data = data_set(runs, None, None)

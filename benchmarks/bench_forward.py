@@ -27,7 +27,6 @@ Writes ``benchmarks/results/forward.json`` and ``forward.png`` (``forward_quick.
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import json
 import os
@@ -235,9 +234,7 @@ def plot(rows, path):
         x = [r["median_s"] for r in rs]
         y = [max(r["err_nm"], 1e-7) for r in rs]
         ax.plot(x, y, marker=next(markers), label=key)
-        for r, xi, yi in zip(rs, x, y):
-            ax.annotate(f"{r['rtol']:.0e}", (xi, yi), fontsize=6, xytext=(3, 3),
-                        textcoords="offset points")
+        _common.annotate_tolerances(ax, rs, x, y, fontsize=6)
     for r in rows:
         if r["default"]:
             ax.plot(r["median_s"], max(r["err_nm"], 1e-7), "k*", ms=16, mfc="none",
@@ -251,11 +248,9 @@ def plot(rows, path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="few configurations, 2 repeats")
-    ap.add_argument("--repeats", type=int, default=None,
-                    help="timed repeats per configuration (default 7; 2 with --quick)")
-    ap.add_argument("--out", default=os.path.join(_HERE, "results"), help="output folder")
+    ap = _common.timing_parser(
+        __doc__, quick_help="few configurations, 2 repeats",
+        repeats_help="timed repeats per configuration (default 7; 2 with --quick)")
     args = ap.parse_args(argv)
     repeats = args.repeats or (2 if args.quick else 7)
     stem = "forward_quick" if args.quick else "forward"

@@ -213,6 +213,16 @@ def alt_eta(sol):
 # --------------------------------------------------------------------------- figures
 
 
+def save_figure(fig, path, *grid_axes, rect=None):
+    """Light grid lines on ``grid_axes``, a tight layout (within ``rect``, figure
+    fractions; None: the whole figure), written to ``path`` at 130 dpi and closed."""
+    for a in grid_axes:
+        a.grid(alpha=0.3)
+    fig.tight_layout(rect=rect)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
 def fig2a_profiles(runs, path):
     v = 137e-9
     models = runs[v]
@@ -251,11 +261,7 @@ def fig2a_profiles(runs, path):
     zoom.set_xlabel("r (µm)")
     zoom.set_ylabel("h (nm)")
     zoom.set_title("(b) zoom on the centre (IV-VII)")
-    for a in (ax, zoom):
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, ax, zoom)
 
 
 def fig2_central_gap(runs, num, path):
@@ -308,9 +314,7 @@ def fig2_central_gap(runs, num, path):
              "first time $|dh(0)/dt|$ < 1 % V ($h_\\infty$);  dash-dot: 8.3 µm motor travel "
              "(the experiments end there; here the motor never stops)", ha="center",
              fontsize=9)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, rect=(0, 0.03, 1, 1))
 
 
 def fig3a_rim(runs, num, path):
@@ -347,10 +351,7 @@ def fig3a_rim(runs, num, path):
     ax.set_title("Barrier-rim growth after dimple formation\n"
                  "(dashed: 8.3 µm motor travel, where the experiments stop)", fontsize=10)
     ax.legend(fontsize=8, loc="upper left")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, ax)
 
 
 def fig4_force(runs, path):
@@ -381,11 +382,7 @@ def fig4_force(runs, path):
     axt.set_xlabel("t (s)")
     axt.set_ylabel("force F (mN)")
     axt.set_title("(b) force against time (Reynolds ends at the 1 nm floor)")
-    for a in (ax, axt):
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, ax, axt)
 
 
 def fig_cumforce(runs, path):
@@ -417,10 +414,7 @@ def fig_cumforce(runs, path):
                                                   lambda y: y * 1e-3 * RADIUS * 1e6))
     secax.set_xlabel(r"r/R ($10^{-3}$)")
     ax.legend(fontsize=8, loc="lower right")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, ax)
 
 
 # --------------------------------------------------------------------------- main

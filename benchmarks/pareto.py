@@ -32,7 +32,6 @@ Writes ``benchmarks/results/pareto.json`` and ``pareto.png`` (``pareto_quick.*``
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -261,9 +260,7 @@ def plot(result, path):
         xs = [r[name]["cost_over_forward"] for r in g["rows"]]
         ys = [max(r[name]["rel_err"], 1e-16) for r in g["rows"]]
         ax.plot(xs, ys, marker, label=name.replace("_", " "))
-        for r, xi, yi in zip(g["rows"], xs, ys):
-            ax.annotate(f"{r['rtol']:.0e}", (xi, yi), fontsize=7, xytext=(3, 3),
-                        textcoords="offset points")
+        _common.annotate_tolerances(ax, g["rows"], xs, ys, fontsize=7)
     ax.axvline(3.0, color="gray", ls="--", lw=1, label="target 3x")
     ax.set_xlabel("gradient time / forward time (same tolerance)")
     ax.set_ylabel("relative gradient error")
@@ -272,10 +269,8 @@ def plot(result, path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="fewer grids and tolerances")
-    ap.add_argument("--repeats", type=int, default=None, help="timed repeats (default 5, quick 3)")
-    ap.add_argument("--out", default=os.path.join(_HERE, "results"), help="output folder")
+    ap = _common.timing_parser(__doc__, quick_help="fewer grids and tolerances",
+                               repeats_help="timed repeats (default 5, quick 3)")
     args = ap.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 5)
     grids = (121, 241) if args.quick else (61, 121, 201, 241, 401)

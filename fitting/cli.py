@@ -22,7 +22,8 @@ from pathlib import Path
 from ehdjax.internal import UsageError, add_output_arguments, positive_number
 
 
-def _count(text: str) -> int:
+def whole_count(text: str) -> int:
+    """An argparse type: a whole number of at least 1."""
     try:
         value = int(text)
     except ValueError:
@@ -42,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def add_fit_options(p: argparse.ArgumentParser) -> None:
-    """The options that choose what a fit does (``_settings`` reads them): fit-modulus's
+    """The options that choose what a fit does (``fit_settings`` reads them): fit-modulus's
     and fit-map's."""
     model = p.add_mutually_exclusive_group()
     model.add_argument("--elastic", action="store_true",
@@ -65,15 +66,15 @@ def add_fit_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--response-noise-N-per-m", type=positive_number, default=None,
                    help="known noise of measured G' and G'', N/m (default: estimated "
                         "without the model)")
-    p.add_argument("--grid-n", type=_count, default=None,
+    p.add_argument("--grid-n", type=whole_count, default=None,
                    help="radial nodes of the first grid (default 81); the numerical check "
                         "refines it when needed")
-    p.add_argument("--max-grid-n", type=_count, default=None,
+    p.add_argument("--max-grid-n", type=whole_count, default=None,
                    help="finest grid the numerical check may use (default 1000)")
     p.add_argument("--no-numerical-check", action="store_true",
                    help="skip the discretisation check and correction (error bars then "
                         "leave out the numerical error)")
-    p.add_argument("--max-iterations", type=_count, default=60,
+    p.add_argument("--max-iterations", type=whole_count, default=60,
                    help="iterations of each fit before it stops, not converged (default "
                         "60: a Kelvin-Voigt fit of an approach-only AFM curve took 45)")
 
@@ -88,8 +89,9 @@ def main(argv=None) -> int:
     return exit_code("fit-modulus", args.out, lambda: _run(args))
 
 
-def _settings(args):
-    from ._settings import FitSettings
+def fit_settings(args):
+    """The ``FitSettings`` that parsed fit options (``add_fit_options``) ask for."""
+    from ._procedure.settings import FitSettings
 
     if args.elastic and (args.fix_solid_viscosity or args.solid_viscosity_start_Pa_s):
         raise UsageError("--elastic has no solid viscosity to fix or start")
@@ -132,7 +134,7 @@ def _run(args) -> int:
     if args.example == (args.experiment is not None):
         raise UsageError("give an EXPERIMENT.toml or --example (one of them)")
     path = EXAMPLE if args.example else args.experiment
-    settings = _settings(args)
+    settings = fit_settings(args)
     try:
         check_output_folder(args.out, args.force)
         experiment = load_experiment(path)
@@ -144,8 +146,8 @@ def _run(args) -> int:
                              "to fit (give profiles = \"...csv\" or force = \"...csv\", "
                              "or remove the run)")
 
-    from ._fit import fit
-    from ._force_cuts import fitted_experiment
+    from ._procedure.fit import fit
+    from ._procedure.force_cuts import fitted_experiment
 
     from ehdjax.internal import progress
 
@@ -162,7 +164,7 @@ def _run(args) -> int:
     if not args.no_plots:
         import threading
 
-        from ._report import preload_plotting
+        from ._output.plots import preload_plotting
 
         threading.Thread(target=preload_plotting, daemon=True).start()
     try:
@@ -173,11 +175,14 @@ def _run(args) -> int:
     except RuntimeError as err:  # the model cannot simulate these runs: no result
         print(f"fit-modulus: error: {err}", file=sys.stderr)
         return 1
-    payload = _payload(result, path)
+    from ._output.record import fit_record
+
+    payload = fit_record(result, path)
     try:
         with atomic_output(args.out, args.force) as tmp:
             (tmp / "fit.json").write_text(json.dumps(payload, indent=2) + "\n")
-            from ._report import write_plots, write_report
+            from ._output.plots import write_plots
+            from ._output.report import write_report
 
             (tmp / "report.md").write_text(write_report(result, payload, plots=not args.no_plots))
             if not args.no_plots:
@@ -185,7 +190,7 @@ def _run(args) -> int:
                             result.prediction)
     except OutputExistsError as err:  # the folder appeared while the fit ran
         raise UsageError(str(err)) from None
-    from ._report import summary
+    from ._output.report import summary
 
     print(summary(result))
     for text in result.warnings:
@@ -193,61 +198,6 @@ def _run(args) -> int:
     if not result.converged:
         print(f"fit-modulus: did not converge: {result.reason}", file=sys.stderr)
     return 0 if result.valid else 1
-
-
-def _payload(result, path) -> dict:
-    from ._report import residual_unit
-
-    lr = result.likelihood_ratio
-    d = {
-        "experiment": str(path),
-        "valid": result.valid,
-        "model": result.model,
-        "E_Pa": result.young_modulus_Pa,
-        "E_Pa_stderr": result.young_modulus_stderr_Pa,
-        "eta_s_Pa_s": result.solid_viscosity_Pa_s,
-        "eta_s_Pa_s_stderr": result.solid_viscosity_stderr_Pa_s,
-        "eta_s_Pa_s_upper_95": result.solid_viscosity_upper_95_Pa_s,
-        "h00_nm": result.initial_gap_nm,
-        "h00_nm_stderr": result.initial_gap_stderr_nm,
-        "parameters": result.parameter_names,
-        "correlation": result.correlation,
-        "fits": result.fits,
-        "likelihood_ratio": lr,
-        "likelihood_ratio_p_value": lr.get("p_value"),
-        "chi2_per_dof": result.chi2_per_dof,
-        "noise_nm": result.noise_nm,
-        "noise_model_free_nm": result.noise_model_free_nm,
-        "residual_rms_nm": result.residual_rms_nm,
-        "data": result.data,
-        "force_cuts": result.force_cuts,
-        "baseline": result.baseline,
-        "distance_offset_nm": result.distance_offset_nm,
-        "distance_offset_nm_stderr": result.distance_offset_stderr_nm,
-        "apex_um": result.apex_um,
-        "apex_um_stderr": result.apex_stderr_um,
-        "apex_drift_um_per_s": result.apex_drift_um_per_s,
-        "misfit": result.misfit,
-        "grid_n": result.grid_n,
-        "numerical_shift": result.numerical_shift,
-        "numerical_error": result.numerical_error,
-        "numerical_check_passed": result.numerical_check_passed,
-        "n_points": result.n_points,
-        "n_parameters": result.n_parameters,
-        "identifiability": result.identifiability,
-        "iterations": result.iterations,
-        "converged": result.converged,
-        "stop_reason": result.reason,
-        "warnings": result.warnings,
-        f"loss_history_{residual_unit(result)}2": result.loss_history,
-        "wall_time_s": result.wall_time_s,
-        "timing_s": result.timing_s,
-        "settings": result.settings,
-    }
-    # JSON has no NaN or infinity: a number that could not be formed is written as null.
-    return json.loads(json.dumps(d, default=float, allow_nan=True)
-                      .replace("-Infinity", "null").replace("Infinity", "null")
-                      .replace("NaN", "null"))
 
 
 if __name__ == "__main__":

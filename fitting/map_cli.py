@@ -21,7 +21,7 @@ from pathlib import Path
 
 from ehdjax.internal import UsageError, add_output_arguments
 
-from .cli import _count, _settings, add_fit_options
+from .cli import add_fit_options, fit_settings, whole_count
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -29,7 +29,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("experiment", type=Path, help="experiment TOML file naming the map")
     add_output_arguments(p, plots="write no PNG plots")
     engine = p.add_mutually_exclusive_group()
-    engine.add_argument("--workers", type=_count, default=None,
+    engine.add_argument("--workers", type=whole_count, default=None,
                         help="local worker processes (default: one per core; 1: this "
                              "process)")
     engine.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -41,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--viscosity-bound", action="store_true",
                    help="give each elastic curve eta_s's 95 %% upper bound (profile "
                         "likelihood; a fifth more time per curve)")
-    p.add_argument("--width", type=_count, default=None,
+    p.add_argument("--width", type=whole_count, default=None,
                    help="curves fitted together in one program call (default 8)")
     add_fit_options(p)
     return p
@@ -77,11 +77,11 @@ def main(argv=None) -> int:
 def _run(args) -> int:
     from ehdjax.internal import ExperimentError, cache_dir, progress
 
-    from ._map import DEFAULT_WIDTH, MapError, fit_map
+    from ._maps.fit_map import DEFAULT_WIDTH, MapError, fit_map
 
     import dataclasses
 
-    settings = dataclasses.replace(_settings(args), viscosity_bound=args.viscosity_bound)
+    settings = dataclasses.replace(fit_settings(args), viscosity_bound=args.viscosity_bound)
     if args.force and args.out.exists():
         _clear(args.out)
     try:

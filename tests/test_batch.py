@@ -15,17 +15,11 @@ from ehdjax._physics.parameters import FilmSpec, run_parameters
 from ehdjax._experiment.load import load_experiment
 from ehdjax._physics.sampling import gap_at_points
 
+from _helpers import APPARATUS_TOML
+
 EXAMPLE = "fitting/example/experiment.toml"
 
-LAYER_TOML = """[fluid]
-viscosity_Pa_s = 0.2
-[sphere]
-radius_m = 0.0175
-[spring]
-stiffness_N_per_m = 165.3
-[film]
-poisson_ratio = 0.5
-thickness_um = 330
+LAYER_TOML = APPARATUS_TOML + """thickness_um = 330
 [[run]]
 velocity_nm_per_s = 137.0
 initial_gap_nm = 2500
@@ -104,6 +98,24 @@ def test_one_program_equals_separate_solves(tmp_path):
         assert np.allclose(one.gap_at(0.0175, idx, pts),
                            np.asarray(gap_at_points(one, 0.0175, jnp.asarray(idx),
                                                     jnp.asarray(pts))), rtol=0, atol=1e-18)
+
+
+def test_a_program_is_exported_whatever_set_the_environment_before(tmp_path, monkeypatch):
+    # A command's set-up run in a process that has imported equinox already (fit_map's
+    # lanes, a command's main called in-process) sets EQX_ON_ERROR=nan after equinox
+    # read its mode. The variable then says nothing of the mode: a trace that took it at
+    # its word would hold host callbacks, which no exported program can, and write none.
+    # The test of this file's export must pass whichever test ran first in the process.
+    import equinox  # noqa: F401  (equinox reads its mode now, before the variable)
+
+    monkeypatch.setenv("EQX_ON_ERROR", "nan")
+    ts = np.linspace(0, 20, 5)
+    row = run_parameters(0.2, 0.0175, 165.3, ([20.0], [137e-9]), 2.5e-6, 1.08e6, 0.5)
+    cache = tmp_path / "cache"
+    (one,) = _batch.simulate_runs(FilmSpec(layer=False, kelvin_voigt=False), [row], [ts],
+                                  ej.make_grid(n=41), cache=cache)
+    assert one.finished
+    assert len(list((cache / "programs").glob("*.jaxexport"))) == 1
 
 
 def test_one_program_for_a_viscoelastic_layer():

@@ -5,15 +5,9 @@ import sys
 
 import numpy as np
 
-EXPERIMENT = """[fluid]
-viscosity_Pa_s = 0.2
-[sphere]
-radius_m = 0.0175
-[spring]
-stiffness_N_per_m = 165.3
-[film]
-poisson_ratio = 0.5
-[[run]]
+from _helpers import APPARATUS_TOML
+
+EXPERIMENT = APPARATUS_TOML + """[[run]]
 velocity_nm_per_s = 137.0
 profiles = "v137.csv"
 [[run]]

@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _helpers import APPARATUS_TOML
+
 
 def _load_module():
     """The reader's public pieces, as one namespace (they live in three modules)."""
@@ -30,20 +32,9 @@ def _load_module():
 ex = _load_module()
 ExperimentError = ex.ExperimentError
 
-# The example of data-format.md, verbatim.
-EXAMPLE_TOML = """\
-# experiment.toml
-[fluid]
-viscosity_Pa_s = 0.2
-
-[sphere]
-radius_m = 0.0175
-
-[spring]
-stiffness_N_per_m = 165.3
-
-[film]
-poisson_ratio = 0.5
+# The example of data-format.md: its tables and values, without its unit comments and
+# blank lines.
+EXAMPLE_TOML = "# experiment.toml\n" + APPARATUS_TOML + """\
 # thickness_um = 330        # optional: absent means a half-space
 
 [[run]]

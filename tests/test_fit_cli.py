@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -102,6 +103,28 @@ def test_refuses_to_overwrite_and_force_replaces(example, tmp_path):
                       "--no-numerical-check", cache=cache)
     assert forced.returncode == 0, forced.stderr
     assert sorted(p.name for p in out.iterdir()) == ["fit.json", "report.md"]
+
+
+def test_names_that_spell_nan_or_infinity_are_written_as_they_are(example, tmp_path):
+    # fit.json's non-finite numbers become null by value, not by editing the JSON text:
+    # an experiment in a folder "NaNoGel" with a run named "Infinity-v69" keeps both.
+    _, cache, _, _ = example
+    example_dir = Path(__file__).resolve().parents[1] / "fitting" / "example"
+    folder = tmp_path / "NaNoGel"
+    folder.mkdir()
+    for name in ("v137.csv", "v355.csv"):
+        shutil.copy(example_dir / name, folder / name)
+    shutil.copy(example_dir / "v69.csv", folder / "Infinity-v69.csv")
+    toml = (example_dir / "experiment.toml").read_text().replace('"v69.csv"',
+                                                                   '"Infinity-v69.csv"')
+    (folder / "experiment.toml").write_text(toml)
+    run = _command(folder / "experiment.toml", "--out", tmp_path / "out", "--quiet",
+                   "--no-plots", "--no-numerical-check", cache=cache)
+    assert run.returncode == 0, run.stderr
+    payload = json.loads((tmp_path / "out" / "fit.json").read_text())
+    assert payload["experiment"] == str(folder / "experiment.toml")
+    assert set(payload["h00_nm"]) == {"Infinity-v69", "v137", "v355"}
+    assert "NaNoGel" in (tmp_path / "out" / "report.md").read_text()
 
 
 def test_killed_run_leaves_old_result_or_nothing(example, tmp_path):

@@ -10,8 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitting import _uncertainty as unc
-from fitting._optimizer import bounded_levenberg_marquardt, minimise
+from fitting._statistics import uncertainty as unc
+from fitting._statistics.optimizer import bounded_levenberg_marquardt, minimise
 
 
 def _linear(a, b):
@@ -134,3 +134,22 @@ def test_richardson_correction_of_a_second_order_sequence(q):
     assert fine_error == pytest.approx(left(hs[1], hs[2]), rel=1e-8)
     assert coarse_error == pytest.approx(left(hs[0], hs[1]), rel=1e-8)
     assert abs(fine_error) < abs(err[0]) < abs(coarse_error)
+
+
+def test_records_make_non_finite_numbers_null_by_value():
+    # fit.json and map rows (fitting._output.record): NaN and infinities become null
+    # wherever they sit, numpy numbers become Python's (integers stay integers), and a
+    # string is kept as written, whatever it spells.
+    import json
+
+    from fitting._output.record import json_safe
+
+    value = {"path": "/data/NaNoGel/Infinity.toml", "e": np.float64(np.inf),
+             "nested": [1.0, float("nan"), {"k": -np.inf}], "n": np.int64(7),
+             "array": np.array([[1.5, np.nan]]), "flag": np.bool_(True), "none": None}
+    safe = json_safe(value)
+    assert safe == {"path": "/data/NaNoGel/Infinity.toml", "e": None,
+                    "nested": [1.0, None, {"k": None}], "n": 7, "array": [[1.5, None]],
+                    "flag": True, "none": None}
+    assert isinstance(safe["n"], int) and isinstance(safe["flag"], bool)
+    assert json.loads(json.dumps(safe, allow_nan=False)) == safe

@@ -18,8 +18,10 @@ import pytest
 
 import fitting
 from ehdjax.internal import cut_force
-from fitting._data import data_set
-from fitting._model import Layout, Model, Tolerance, fit_grid, make_batch
+from fitting._statistics.noise import data_set
+from fitting._residuals.batch import fit_grid, make_batch
+from fitting._residuals.model import Model, Tolerance
+from fitting._residuals.parameters import Layout
 
 DATA = Path(__file__).parent / "data" / "fit"
 GRID_N = 61

@@ -111,8 +111,10 @@ def test_trigger_curve_fitted_with_its_baseline(trigger):
 def _fisher(experiment, result, truth) -> dict:
     """Standard errors from the Fisher information at the truth, on the fit's final grid
     and cut, with the true noise: {"E": Pa, "eta_s": Pa s (viscous truth only)}."""
-    from fitting._data import data_set
-    from fitting._model import Layout, Model, Tolerance, fit_grid, make_batch
+    from fitting._statistics.noise import data_set
+    from fitting._residuals.batch import fit_grid, make_batch
+    from fitting._residuals.model import Model, Tolerance
+    from fitting._residuals.parameters import Layout
 
     final = fitting.fitted_experiment(experiment, result)
     runs = list(final.runs)

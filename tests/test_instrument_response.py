@@ -49,13 +49,20 @@ def _within(value, truth, stderr, limit=3.0):
     assert stderr > 0 and abs(value - truth) < limit * stderr, (value, truth, stderr)
 
 
+# The fit's grid: 41 time-domain nodes, so its response grid has 201 and the numerical
+# check's 401 and 801 (the default 81 checks on 801 and 1601, where the response takes
+# one complex LU per point: minutes a fit on 2 cores). The data come from 801 and 1601
+# nodes extrapolated, so the check still has the whole discretisation error to correct.
+SETTINGS = fitting.FitSettings(grid_n=41)
+
+
 @pytest.fixture(scope="module")
 def fits(tmp_path_factory):
     out = {}
     for name, noise in (("noisy", TRUTH["noise_N_per_m"]), ("clean", 0.0)):
         folder = tmp_path_factory.mktemp(name)
         experiment = fitting.load_experiment(_copy(folder, noise))
-        out[name] = (experiment, fitting.fit(experiment))
+        out[name] = (experiment, fitting.fit(experiment, SETTINGS))
     return out
 
 
@@ -85,12 +92,12 @@ def test_noise_free_bias_is_a_fraction_of_an_error_bar(fits):
 def test_error_bars_are_what_the_data_allow(fits):
     # The Fisher information at the truth (the fit's response grid, the true noise):
     # the reported errors of E, eta_s and the offset within 1.5x of it.
-    from fitting._context import _Context
-    from fitting._parameters import Layout
+    from fitting._procedure.context import _Context
+    from fitting._residuals.parameters import Layout
 
     experiment, result = fits["noisy"]
     run = experiment.runs[0]
-    ctx = _Context(experiment, [], [run], fitting.FitSettings(), lambda text: None, None)
+    ctx = _Context(experiment, [], [run], SETTINGS, lambda text: None, None)
     layout = Layout(True, True, "free", (), 0, (0,), 1)
     model = ctx.model(layout, (0.0, 0.0), result.grid_n)
     e, eta = TRUTH["E_Pa"], TRUTH["eta_s_Pa_s"]
@@ -132,7 +139,7 @@ def test_an_unmodelled_origin_is_a_misfit(tmp_path):
     # distance is enough for that (half the points).
     path = _copy(tmp_path, 0.1 * TRUTH["noise_N_per_m"], extra="distance_offset_nm = 0.0\n",
                  every=2)
-    result = fitting.fit(fitting.load_experiment(path))
+    result = fitting.fit(fitting.load_experiment(path), SETTINGS)
     entry = result.data["response"]
     assert not result.valid and result.misfit
     assert entry["misfit_structure"] and entry["lack_of_fit"]["p_value"] < 1e-6
@@ -143,8 +150,7 @@ def test_repeated_points_give_the_noise_by_themselves(tmp_path):
     # Every (f, D) recorded three times (``response_repeats``): the misfit test's noise is
     # the pure error among repeats (no model, no smoothness assumed), the origin fitted.
     # Every other distance of the file's 40 (20 per frequency, 60 points a series, 40
-    # pure-error degrees of freedom): the numerical check's direct G* solves on 1601 nodes
-    # are most of this test's time.
+    # pure-error degrees of freedom).
     source = DATA.parent / "response_repeats"
     truth = json.loads((source / "truth.json").read_text())
     rng = np.random.default_rng(2)
@@ -161,7 +167,7 @@ def test_repeated_points_give_the_noise_by_themselves(tmp_path):
                    f"{float(g_im) + noise * rng.standard_normal():.9e}")
     (tmp_path / "g.csv").write_text("\n".join(out) + "\n")
     (tmp_path / "experiment.toml").write_text((source / "experiment.toml").read_text())
-    result = fitting.fit(fitting.load_experiment(tmp_path / "experiment.toml"))
+    result = fitting.fit(fitting.load_experiment(tmp_path / "experiment.toml"), SETTINGS)
     test = result.data["response"]["lack_of_fit"]
     assert result.valid, result.warnings
     assert test["pure_error"] and test["p_value"] > 1e-3

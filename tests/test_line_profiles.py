@@ -23,8 +23,10 @@ import numpy as np
 import pytest
 
 import fitting
-from fitting._data import data_set
-from fitting._model import Layout, Model, Tolerance, fit_grid, make_batch
+from fitting._statistics.noise import data_set
+from fitting._residuals.batch import fit_grid, make_batch
+from fitting._residuals.model import Model, Tolerance
+from fitting._residuals.parameters import Layout
 
 DATA = Path(__file__).parent / "data" / "instrument"
 GRID_N = 61
@@ -134,10 +136,11 @@ def test_line_scan_error_bars_are_what_the_data_allow(line_fit):
 
 def test_line_scan_report_and_plots(line_fit, tmp_path):
     experiment, result, truth = line_fit
-    from fitting._report import summary, write_plots, write_report
-    from fitting.cli import _payload
+    from fitting._output.plots import write_plots
+    from fitting._output.report import summary, write_report
+    from fitting._output.record import fit_record
 
-    payload = _payload(result, experiment.path)
+    payload = fit_record(result, experiment.path)
     assert set(payload["apex_um"]) == {"run0", "run1"}
     assert len(payload["apex_um"]["run0"]) == len(payload["apex_um_stderr"]["run0"]) == 1
     text = summary(result)
@@ -193,10 +196,11 @@ def test_a_drifting_apex_fitted_per_frame_recovers_the_film_h00_and_every_frame(
 
 def test_a_drifting_apex_report_and_plots(drift_fit, tmp_path):
     experiment, result, truth = drift_fit
-    from fitting._report import summary, write_plots, write_report
-    from fitting.cli import _payload
+    from fitting._output.plots import write_plots
+    from fitting._output.report import summary, write_report
+    from fitting._output.record import fit_record
 
-    payload = _payload(result, experiment.path)
+    payload = fit_record(result, experiment.path)
     assert len(payload["apex_um"]["run0"]) == len(truth["frame_times_s"]["run0"])
     assert set(payload["apex_drift_um_per_s"]["run0"]) == {"x"}
     lines = [line for line in summary(result).splitlines() if line.startswith("apex[run0]")]
@@ -324,8 +328,14 @@ def test_line_apex_estimated_or_held_by_the_key(tmp_path):
     (["apex_x_um = 3.0"], "t_s,r_um,h_nm\n0,0,2500\n0,10,2503\n1,0,2490\n",
      ["experiment.toml", "apex_x_um", "r_um"]),
     ([], _line_csv(header="t_s,x_um,y_nm"), ["p.csv", "h_nm", "y_nm"]),
+    (['apex = "per_second"'], _line_csv(), ["experiment.toml", "apex", "'per_second'"]),
+    (["apex = 1"], _line_csv(), ["experiment.toml", "apex", "1"]),
+    (['apex = "per_frame"'], "t_s,r_um,h_nm\n0,0,2500\n0,10,2503\n1,0,2490\n",
+     ["experiment.toml", "apex", "per_frame", "r_um"]),
+    (['apex = "per_frame"', "apex_x_um = 11.0"], _line_csv(),
+     ["experiment.toml", "apex_x_um", "per_frame"]),
 ])
-def test_bad_line_inputs_are_refused_naming_file_and_key(tmp_path, lines, csv, words):
+def test_bad_line_inputs_are_refused_naming_file_key_and_value(tmp_path, lines, csv, words):
     path = _experiment_file(tmp_path, lines, csv)
     with pytest.raises(fitting.ExperimentError) as err:
         fitting.load_experiment(path)
@@ -351,24 +361,6 @@ def test_per_frame_apex_estimated_from_each_frame(tmp_path):
     per_run = fitting.load_experiment(_experiment_file(tmp_path, ['apex = "per_run"'],
                                                        csv)).runs[0]
     assert not per_run.apex_per_frame and per_run.apex_starts_m.shape == (1, 2)
-
-
-@pytest.mark.parametrize("lines, csv, words", [
-    (['apex = "per_second"'], _line_csv(), ["experiment.toml", "apex", "'per_second'"]),
-    (["apex = 1"], _line_csv(), ["experiment.toml", "apex", "1"]),
-    (['apex = "per_frame"'], "t_s,r_um,h_nm\n0,0,2500\n0,10,2503\n1,0,2490\n",
-     ["experiment.toml", "apex", "per_frame", "r_um"]),
-    (['apex = "per_frame"', "apex_x_um = 11.0"], _line_csv(),
-     ["experiment.toml", "apex_x_um", "per_frame"]),
-])
-def test_bad_apex_keys_are_refused_naming_file_key_and_value(tmp_path, lines, csv, words):
-    path = _experiment_file(tmp_path, lines, csv)
-    with pytest.raises(fitting.ExperimentError) as err:
-        fitting.load_experiment(path)
-    message = str(err.value)
-    assert "\n" not in message
-    for word in words:
-        assert word in message, (word, message)
 
 
 def test_a_frame_without_a_minimum_is_refused(tmp_path):

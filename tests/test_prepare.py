@@ -17,9 +17,9 @@ import pytest
 
 import fitting
 from ehdjax._numerics import programs as _exported
-from fitting._context import _Context
-from fitting._settings import FitSettings
-from fitting._parameters import Layout
+from fitting._procedure.context import _Context
+from fitting._procedure.settings import FitSettings
+from fitting._residuals.parameters import Layout
 
 GRIDS = (21, 31, 41)  # small: each is its own program (a few seconds to build)
 

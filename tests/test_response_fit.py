@@ -70,9 +70,10 @@ def test_joint_residuals_are_the_time_domain_then_the_response_ones():
     # A response run beside a time-domain run: the joint program's residuals and
     # Jacobian are exactly the two separate programs' stacked (h00 columns zero for G*),
     # so the joint fit weighs the same functions it would fit alone.
-    from fitting._data import data_set
-    from fitting._model import (Layout, Model, ResponseSpec, Tolerance, fit_grid, make_batch,
-                                response_data)
+    from fitting._statistics.noise import data_set
+    from fitting._residuals.batch import ResponseSpec, fit_grid, make_batch, response_data
+    from fitting._residuals.model import Model, Tolerance
+    from fitting._residuals.parameters import Layout
 
     experiment = fitting.load_experiment(CASE.parent / "soft_elastic_force" / "experiment.toml")
     (time_run,) = experiment.runs

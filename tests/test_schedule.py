@@ -85,7 +85,7 @@ def test_the_reports_rigid_curve_is_reynolds(program):
     # gave 1.4e-7 on the first program).
     from types import SimpleNamespace
 
-    from fitting._report import rigid_central_gap
+    from fitting._output.plots import rigid_central_gap
 
     ts = np.linspace(0.25, sum(d for d, _ in program), 60)
     experiment = SimpleNamespace(viscosity_Pa_s=0.2, radius_m=0.0175, stiffness_N_per_m=K)

@@ -13,6 +13,8 @@ import ehdjax as ej
 from ehdjax._physics.observables import dimple_time
 from ehdjax._numerics.sweep import SweepResult, _sweep_compiled, deal_lanes, resolve_field, sweep
 
+from _helpers import APPARATUS_TOML
+
 GRID = ej.make_grid(n=41)
 TS = np.linspace(0.0, 20.0, 21)
 VELOCITIES = np.array([60e-9, 137e-9, 300e-9])
@@ -185,15 +187,7 @@ def test_sharded_equals_single_device():
     assert "SHARDED OK" in run.stdout
 
 
-EXPERIMENT = """[fluid]
-viscosity_Pa_s = 0.2
-[sphere]
-radius_m = 0.0175
-[spring]
-stiffness_N_per_m = 165.3
-[film]
-poisson_ratio = 0.5
-[[run]]
+EXPERIMENT = APPARATUS_TOML + """[[run]]
 velocity_nm_per_s = 137.0
 initial_gap_nm = 2500
 duration_s = 10

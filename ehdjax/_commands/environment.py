@@ -38,7 +38,7 @@ def configure_for_cli(prog: str = "ehdjax") -> None:
     solver failure). equinox reads the variable once, when it is first imported
     (``equinox._config``), hence "before equinox is imported". With it, the traced
     programs hold no host callbacks, so JAX's persistent cache stores them; library users
-    who did not set it get the same through ``_integrate._checks_without_callbacks``.
+    who did not set it get the same through ``_numerics.callbacks.checks_without_callbacks``.
 
     The persistent cache keeps programs that took 0.5 s or more to compile. A threshold
     of 0 (every small eagerly run program cached too) made a warm ``fit-modulus
@@ -120,7 +120,8 @@ def remember_interrupts() -> None:
 
     Python drops an exception raised inside a garbage-collection callback ("Exception
     ignored in: <function _xla_gc_callback ...>"; JAX registers one), so a Ctrl-C that
-    lands there was lost and the command ran on to the end (seen once in a full test run).
+    lands there would be lost and the command would run on to the end (seen once in a
+    full test run).
     Remembered, it is raised again at the next safe point (``raise_if_interrupted``:
     each progress line, and before a result folder is put in place). Only where SIGINT
     has Python's default handler (a shell's background job ignores it: left so), and

@@ -255,24 +255,8 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
         return _parse_response_run(table, index, toml_path, radius_m, viscosity)
     if "afm" in table:
         return _parse_afm_run(table, index, toml_path, radius_m, viscosity, stiffness)
-    schedule = _schedule(table, key_path)
-    drive_path = _data_path(table, "drive", where, toml_path)
-    deviation = None
-    if drive_path is not None:
-        if schedule is not None or any(k in table for k in ("velocity_nm_per_s",
-                                                             "motor_stop_s", "duration_s")):
-            raise ExperimentError(f"{where}: drive (a measured motor trajectory) replaces "
-                                  "schedule, velocity_nm_per_s, motor_stop_s and duration_s: "
-                                  "give it alone")
-        schedule, deviation = _measured_drive(drive_path)
-    if schedule is None:
-        velocity = _number(table, "velocity_nm_per_s", key_path, required=True,
-                           positive=True) / 1e9
-        motor_stop = _number(table, "motor_stop_s", key_path, positive=True)
-        duration = _number(table, "duration_s", key_path, positive=True)
-    else:
-        velocity = max(abs(v) for _, v in schedule)
-        motor_stop = duration = None
+    schedule, drive_path, deviation = _run_schedule(table, where, toml_path)
+    velocity, motor_stop, duration = _run_motion(table, schedule, key_path)
     gap_nm = _number(table, "initial_gap_nm", key_path, positive=True)
     profiles_path = _data_path(table, "profiles", where, toml_path)
     force_path = _data_path(table, "force", where, toml_path)
@@ -281,35 +265,13 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
     end = duration if schedule is None else sum(d for d, _ in schedule)
 
     t_s = r_m = h_m = _frozen(np.zeros(0))
-    force_t = force_n = _frozen(np.zeros(0))
     if profiles_path is None and force_path is None:
         _check_simulable(end, gap_nm, where)
-    apex_um = tuple(_number(table, key, key_path) for key in ("apex_x_um", "apex_y_um"))
-    profiles = None
-    if per_frame and any(v is not None for v in apex_um):
-        key = "apex_x_um" if apex_um[0] is not None else "apex_y_um"
-        raise ExperimentError(f"{where}: {key} holds one apex for the whole run, and apex = "
-                              "\"per_frame\" fits one per frame: give one of the two")
-    if profiles_path is not None:
-        profiles = _read_profiles(profiles_path, radius_m, apex_um, where, per_frame)
+    profiles = _run_profiles(table, where, profiles_path, radius_m, per_frame, end)
+    if profiles is not None:
         t_s, r_m, h_m = profiles.t, profiles.r, profiles.h
-        _check_duration_covers(end, t_s, where, "profiles")
-    elif any(v is not None for v in apex_um) or per_frame:
-        key = ("apex" if per_frame else "apex_x_um" if apex_um[0] is not None
-               else "apex_y_um")
-        raise ExperimentError(f"{where}: {key} places the apex of measured profiles, and "
-                              "this run has none (give profiles = \"...csv\", or remove "
-                              "the key)")
-    until, force_all_t, force_all_n = None, force_t, force_n
-    if force_path is not None:
-        force_all_t, force_all_n = _read_force(force_path)
-        _check_duration_covers(end, force_all_t, where, "force")
-        until_nm = _number(table, "fit_until_gap_nm", f"{where}: ", positive=True)
-        until, start = gap_cut(until_nm, where, force_all_n, None)
-        force_t, force_n = _frozen(force_all_t[:start]), _frozen(force_all_n[:start])
-    elif "fit_until_gap_nm" in table:
-        raise ExperimentError(f"{where}: fit_until_gap_nm cuts a force curve, and this run "
-                              "has none (give force = \"...csv\", or remove the key)")
+    until, force_t, force_n, force_all_t, force_all_n = _run_force(table, where, force_path,
+                                                                   end)
     # Named after its data file ("run1.csv", or "run1.force.csv": run1).
     name = (profiles_path.stem if profiles_path is not None
             else force_path.stem.removesuffix(".force") if force_path is not None
@@ -347,24 +309,111 @@ def _parse_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: flo
         force_all_t_s=force_all_t if until is not None else _frozen(np.zeros(0)),
         force_all_N=force_all_n if until is not None else _frozen(np.zeros(0)),
     )
-    if profiles is not None and profiles.kind != "radial":
-        run = dataclasses.replace(run, x_m=profiles.x, y_m=profiles.y,
-                                  apex_x_m=profiles.apex[0], apex_y_m=profiles.apex[1],
-                                  apex_x_given=profiles.apex_given[0],
-                                  apex_y_given=profiles.apex_given[1])
-        if profiles.frames is not None:
-            run = dataclasses.replace(run, apex_frame_t_s=profiles.frames,
-                                      apex_frame_m=profiles.frame_apex)
+    run = _with_profile_apex(run, profiles)
     if until is not None:
         run = cut_force(run, rigid_start(run.force_all_t_s, run.segments, gap_m, viscosity,
                                          radius_m, stiffness, until, force_t.size))
     _warn_slow_drive(run, where)
+    _warn_late_motor_stop(run, where)
+    return run
+
+
+def _run_schedule(table: Mapping[str, Any], where: str, toml_path: Path):
+    """(schedule of (duration s, velocity m/s) pairs or None, drive CSV path or None, the
+    drive's largest deviation from its record in m or None): from ``schedule`` or
+    ``drive``, which exclude each other and the constant-velocity keys."""
+    schedule = _schedule(table, f"{where}: ")
+    drive_path = _data_path(table, "drive", where, toml_path)
+    deviation = None
+    if drive_path is not None:
+        if schedule is not None or any(k in table for k in ("velocity_nm_per_s",
+                                                             "motor_stop_s", "duration_s")):
+            raise ExperimentError(f"{where}: drive (a measured motor trajectory) replaces "
+                                  "schedule, velocity_nm_per_s, motor_stop_s and duration_s: "
+                                  "give it alone")
+        schedule, deviation = _measured_drive(drive_path)
+    return schedule, drive_path, deviation
+
+
+def _run_motion(table: Mapping[str, Any], schedule, key_path: str):
+    """(velocity m/s, motor stop s or None, duration s or None): the constant-velocity
+    keys, or for a schedule its fastest segment's speed and no stop or duration."""
+    if schedule is None:
+        velocity = _number(table, "velocity_nm_per_s", key_path, required=True,
+                           positive=True) / 1e9
+        motor_stop = _number(table, "motor_stop_s", key_path, positive=True)
+        duration = _number(table, "duration_s", key_path, positive=True)
+    else:
+        velocity = max(abs(v) for _, v in schedule)
+        motor_stop = duration = None
+    return velocity, motor_stop, duration
+
+
+def _run_profiles(table: Mapping[str, Any], where: str, path: Path | None, radius_m: float,
+                  per_frame: bool, end: float | None):
+    """The run's measured profiles (SI), placed by its apex keys (``apex_x_um``,
+    ``apex_y_um``, ``apex``), or None without a profiles file (then no apex key may be
+    given); ``end`` (s, or None) is the run's end, which must cover the profiles."""
+    key_path = f"{where}: "
+    apex_um = tuple(_number(table, key, key_path) for key in ("apex_x_um", "apex_y_um"))
+    if per_frame and any(v is not None for v in apex_um):
+        key = "apex_x_um" if apex_um[0] is not None else "apex_y_um"
+        raise ExperimentError(f"{where}: {key} holds one apex for the whole run, and apex = "
+                              "\"per_frame\" fits one per frame: give one of the two")
+    if path is not None:
+        profiles = _read_profiles(path, radius_m, apex_um, where, per_frame)
+        _check_duration_covers(end, profiles.t, where, "profiles")
+        return profiles
+    if any(v is not None for v in apex_um) or per_frame:
+        key = ("apex" if per_frame else "apex_x_um" if apex_um[0] is not None
+               else "apex_y_um")
+        raise ExperimentError(f"{where}: {key} places the apex of measured profiles, and "
+                              "this run has none (give profiles = \"...csv\", or remove "
+                              "the key)")
+    return None
+
+
+def _run_force(table: Mapping[str, Any], where: str, path: Path | None, end: float | None):
+    """(the model gap in m down to which the force is fitted, or None; the fitted
+    samples' t s and force N; all samples' t s and force N) of the run's force CSV, cut by
+    ``fit_until_gap_nm``; empty arrays and None without a force file."""
+    force_t = force_n = _frozen(np.zeros(0))
+    until, force_all_t, force_all_n = None, force_t, force_n
+    if path is not None:
+        force_all_t, force_all_n = _read_force(path)
+        _check_duration_covers(end, force_all_t, where, "force")
+        until_nm = _number(table, "fit_until_gap_nm", f"{where}: ", positive=True)
+        until, start = gap_cut(until_nm, where, force_all_n, None)
+        force_t, force_n = _frozen(force_all_t[:start]), _frozen(force_all_n[:start])
+    elif "fit_until_gap_nm" in table:
+        raise ExperimentError(f"{where}: fit_until_gap_nm cuts a force curve, and this run "
+                              "has none (give force = \"...csv\", or remove the key)")
+    return until, force_t, force_n, force_all_t, force_all_n
+
+
+def _with_profile_apex(run: Run, profiles) -> Run:
+    """``run`` with the positions (m) and apex of profiles in an instrument's frame (line
+    or image profiles; radial ones are already about the apex)."""
+    if profiles is None or profiles.kind == "radial":
+        return run
+    run = dataclasses.replace(run, x_m=profiles.x, y_m=profiles.y,
+                              apex_x_m=profiles.apex[0], apex_y_m=profiles.apex[1],
+                              apex_x_given=profiles.apex_given[0],
+                              apex_y_given=profiles.apex_given[1])
+    if profiles.frames is not None:
+        run = dataclasses.replace(run, apex_frame_t_s=profiles.frames,
+                                  apex_frame_m=profiles.frame_apex)
+    return run
+
+
+def _warn_late_motor_stop(run: Run, where: str) -> None:
+    """Warn when ``motor_stop_s`` (s) is not before the run's end, so it stops nothing."""
+    motor_stop = run.motor_stop_s
     if motor_stop is not None and motor_stop >= run.t_end_s:
         _warn(
             f"{where}: motor_stop_s = {motor_stop:g} is not before the end of the run "
             f"({run.t_end_s:g} s), so the motor never stops within it"
         )
-    return run
 
 
 def _parse_response_run(table: dict[str, Any], index: int, toml_path: Path, radius_m: float,
@@ -412,7 +461,7 @@ def _parse_response_run(table: dict[str, Any], index: int, toml_path: Path, radi
 
 
 def _measured_drive(path: Path) -> tuple[tuple[tuple[float, float], ...], float]:
-    """A ``t_s,travel_nm`` CSV as a schedule (``_trajectory.simplify``) and its largest
+    """A ``t_s,travel_nm`` CSV as a schedule (``trajectory.simplify``) and its largest
     deviation from the record (m)."""
     from .trajectory import simplify
 
@@ -441,9 +490,6 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
     minimum gap falls to ``fit_until_gap_nm`` (default without a force limit: the model's
     floor, 1 nm). ``curve``: the ``AfmCurve`` already read (a map's, ``load_map``),
     instead of the file ``afm`` names."""
-    from .afm import AfmError, read_afm_curve
-    from .trajectory import simplify
-
     where = f"{toml_path}: [[run]] #{index}"
     clash = [k for k in ("velocity_nm_per_s", "motor_stop_s", "duration_s", "schedule",
                          "drive", "force") if k in table]
@@ -451,44 +497,22 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
         raise ExperimentError(f"{where}: afm gives the force and the drive; remove "
                               f"{', '.join(clash)}")
     if curve is None:
-        path = _data_path(table, "afm", where, toml_path)
-        segment = table.get("afm_segment", "approach")
-        try:
-            curve = read_afm_curve(path, segment, where=f"{where}: afm",
-                                   index=table.get("afm_index"))
-        except AfmError as err:
-            raise ExperimentError(str(err)) from None
+        curve = _read_afm_table_curve(table, where, toml_path)
     path = curve.source
     limit = _number(table, "afm_max_force_N", f"{where}: ", positive=True)
     t0 = float(curve.t_s[0])
     t_all = np.asarray(curve.t_s) - t0
     height = curve.travel_measured_m if curve.travel_measured_m is not None else curve.travel_m
-    pairs, deviation = simplify(t_all, np.asarray(height))
-    schedule = _as_schedule(pairs, path)
+    schedule, deviation = _afm_drive(t_all, height, path)
     segments = tuple(np.asarray(x) for x in zip(*schedule))
     terms, fixed = _afm_baseline(table, where)
-    f = np.asarray(curve.force_N) - sum(
-        value * baseline.baseline_columns((term,), t_all, segments)[:, 0] for term, value in fixed)
+    f = _afm_force(curve, t_all, segments, fixed)
     gap_nm = _number(table, "initial_gap_nm", f"{where}: ", positive=True)
-    scan = [term for term, cover in (("offset", {"offset", "drag"}), ("slope", {"slope"}))
-            if cover & set(terms)]  # on the approach the drag is an offset
-    try:
-        estimate = gap_from_approach(t_all, f, segments,
-                                     baseline.baseline_columns(tuple(scan), t_all, segments),
-                                     viscosity, radius_m, stiffness)
-    except ValueError as err:
-        raise ExperimentError(f"{path}: {err}") from None
-    end = f.size
-    if limit is not None:
-        above = np.flatnonzero(f - estimate.baseline_N > limit)
-        end = int(above[0]) if above.size else f.size
-        if end < 8:
-            raise ExperimentError(f"{where}: afm_max_force_N = {limit:g} leaves {end} samples "
-                                  "before contact; a fit needs more (raise the limit)")
+    estimate = _afm_approach(t_all, f, segments, terms, viscosity, radius_m, stiffness, path)
+    end = _afm_force_end(f, estimate.baseline_N, limit, where)
     t = t_all[:end]
     if end < f.size:  # the drive up to the last sample fitted
-        pairs, deviation = simplify(t, np.asarray(height[:end]))
-        schedule = _as_schedule(pairs, path)
+        schedule, deviation = _afm_drive(t, height[:end], path)
     # Without a force limit, the fit goes on until the model's own gap floor.
     until_nm = _number(table, "fit_until_gap_nm", f"{where}: ", positive=True)
     until, start = gap_cut(until_nm, where, f[:end],
@@ -499,11 +523,7 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
         gap_m, given = gap_nm / 1e9, True
     else:
         gap_m, given = estimate.initial_gap_m, False
-    k_file = curve.spring_constant_N_per_m
-    if stiffness is not None and k_file is not None and not (
-            0.8 <= stiffness / k_file <= 1.25):
-        _warn(f"{where}: afm: the file's spring constant {k_file:.4g} N/m differs from "
-              f"[spring] stiffness_N_per_m = {stiffness:.4g}; the experiment file's is used")
+    _warn_spring_constant(stiffness, curve.spring_constant_N_per_m, where)
     run = Run(index=index, name=path.stem, velocity_m_per_s=max(abs(v) for _, v in schedule),
               t_s=_frozen(np.zeros(0)), r_m=_frozen(np.zeros(0)), h_m=_frozen(np.zeros(0)),
               initial_gap_m=gap_m, initial_gap_given=given, motor_stop_s=None,
@@ -517,6 +537,72 @@ def _parse_afm_run(table: dict[str, Any], index: int, toml_path: Path, radius_m:
         run = cut_force(run, rigid_start(t, run.segments, gap_m, viscosity, radius_m,
                                          stiffness, until, start))
     return run
+
+
+def _read_afm_table_curve(table: Mapping[str, Any], where: str, toml_path: Path):
+    """The ``AfmCurve`` of the run's ``afm`` file: its ``afm_segment`` (default
+    "approach") and ``afm_index``, read errors as ExperimentError."""
+    from .afm import AfmError, read_afm_curve
+
+    path = _data_path(table, "afm", where, toml_path)
+    segment = table.get("afm_segment", "approach")
+    try:
+        return read_afm_curve(path, segment, where=f"{where}: afm",
+                              index=table.get("afm_index"))
+    except AfmError as err:
+        raise ExperimentError(str(err)) from None
+
+
+def _afm_drive(t: np.ndarray, height,
+               path: Path) -> tuple[tuple[tuple[float, float], ...], float]:
+    """The recorded height (m) at times ``t`` (s) as a schedule of (duration s, velocity
+    m/s) pairs (``trajectory.simplify``), and its largest deviation from the record (m)."""
+    from .trajectory import simplify
+
+    pairs, deviation = simplify(t, np.asarray(height))
+    return _as_schedule(pairs, path), deviation
+
+
+def _afm_force(curve, t_all: np.ndarray, segments, fixed) -> np.ndarray:
+    """The curve's force (N) less the baseline terms the user fixed, ``fixed``'s (term,
+    value) pairs, evaluated on the drive ``segments`` at times ``t_all`` (s)."""
+    return np.asarray(curve.force_N) - sum(
+        value * baseline.baseline_columns((term,), t_all, segments)[:, 0] for term, value in fixed)
+
+
+def _afm_approach(t_all, f, segments, terms, viscosity, radius_m, stiffness, path):
+    """``gap_from_approach`` on the force ``f`` (N) with the baseline ``terms`` unknown,
+    its refusal naming the file."""
+    scan = [term for term, cover in (("offset", {"offset", "drag"}), ("slope", {"slope"}))
+            if cover & set(terms)]  # on the approach the drag is an offset
+    try:
+        return gap_from_approach(t_all, f, segments,
+                                 baseline.baseline_columns(tuple(scan), t_all, segments),
+                                 viscosity, radius_m, stiffness)
+    except ValueError as err:
+        raise ExperimentError(f"{path}: {err}") from None
+
+
+def _afm_force_end(f: np.ndarray, baseline_n, limit: float | None, where: str) -> int:
+    """The samples before the force ``f`` (N) first passes ``afm_max_force_N`` =
+    ``limit`` over the estimated baseline (N); all of them without a limit."""
+    end = f.size
+    if limit is not None:
+        above = np.flatnonzero(f - baseline_n > limit)
+        end = int(above[0]) if above.size else f.size
+        if end < 8:
+            raise ExperimentError(f"{where}: afm_max_force_N = {limit:g} leaves {end} samples "
+                                  "before contact; a fit needs more (raise the limit)")
+    return end
+
+
+def _warn_spring_constant(stiffness: float | None, k_file: float | None, where: str) -> None:
+    """Warn when the AFM file's spring constant and ``[spring]``'s (N/m) differ by more
+    than a factor 1.25."""
+    if stiffness is not None and k_file is not None and not (
+            0.8 <= stiffness / k_file <= 1.25):
+        _warn(f"{where}: afm: the file's spring constant {k_file:.4g} N/m differs from "
+              f"[spring] stiffness_N_per_m = {stiffness:.4g}; the experiment file's is used")
 
 
 #: ``apex`` values: one apex for all of a run's frames, or one per frame (drift).

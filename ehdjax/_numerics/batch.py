@@ -86,7 +86,7 @@ def pad_segments(segments, length: int, t_end: float) -> np.ndarray:
 def _program(film: FilmSpec, grid, options):
     """The traced function: parameters (R, K), schedules (R, 2, S), times (R, B) and
     the grid's half-space influence matrix (N, N_free) -> the runs' fields. The matrix is
-    an argument, not a constant baked into the program (``_kernel.matrix_operand``)."""
+    an argument, not a constant baked into the program (``_physics.kernel.matrix_operand``)."""
     import jax
 
     from .integrate import SolverOptions, _simulate
@@ -175,8 +175,8 @@ def _matrix(grid, cache) -> np.ndarray:
 
 def _compiled_call(film, grid, options, args, cache):
     """``fn(params, schedules, ts, matrix)``, kept for the process
-    (``_exported.program``: a fit solves the same runs again for each force cut) and read
-    from the exported program on disk when there is one (``_exported.exported_lower``)."""
+    (``programs.program``: a fit solves the same runs again for each force cut) and read
+    from the exported program on disk when there is one (``programs.exported_lower``)."""
     from .programs import exported_lower, program
 
     key = (_FORMAT, repr(film), repr(grid), "default" if options is None else repr(options))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import sys
 
 
 @contextlib.contextmanager
@@ -31,7 +32,7 @@ def checks_without_callbacks():
     implementation). ``tests/test_solver.py::test_equinox_private_error_internals``
     fails the day a new equinox changes those.
     """
-    if os.environ.get("EQX_ON_ERROR") == "nan" or default_checks_are_callback_free():
+    if equinox_reads_nan() or default_checks_are_callback_free():
         yield  # already the form wanted (the commands' setting): nothing to import
         return
     try:
@@ -54,6 +55,20 @@ def checks_without_callbacks():
     finally:
         errors.EQX_ON_ERROR = old_mode
         errors.branched_error_if_impl_jit = old_jit
+
+
+def equinox_reads_nan() -> bool:
+    """Whether equinox's checks trace in their ``nan`` form with no patch: equinox was
+    imported with ``EQX_ON_ERROR=nan``, or is not imported yet and will read it so.
+
+    The variable alone does not say it: equinox reads it once, at import, so a process
+    that sets it later (a command's set-up run in a process that had imported equinox
+    already, as a test does) still traces callbacks, which no exported program can
+    hold. Imports nothing."""
+    errors = sys.modules.get("equinox._errors")
+    if errors is None:
+        return os.environ.get("EQX_ON_ERROR") == "nan"
+    return getattr(errors, "EQX_ON_ERROR", None) == "nan"
 
 
 @functools.lru_cache(maxsize=None)

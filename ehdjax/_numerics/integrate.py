@@ -1,7 +1,7 @@
 """The integrator: the scene's stiff ODE solved with diffrax, saved at the user's times.
 
 ``simulate(scene, ts)`` nondimensionalises the scene, builds the solid's dynamics on the
-grid, integrates it with Rodas5P (``_rosenbrock``; diffrax's ESDIRK Kvaerno methods
+grid, integrates it with Rodas5P (``rosenbrock``; diffrax's ESDIRK Kvaerno methods
 for the ODE forms on request) under adaptive PID step control, stops at a minimum-gap
 floor, and returns a ``Solution`` in SI units with the solver's statistics and an
 explicit status.

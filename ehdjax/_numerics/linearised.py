@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._physics import lubrication as lub
-from .._physics.dynamics import _full, force_weights
+from .._physics.dynamics import force_weights, full_pressure
 from .._physics.grid import RadialGrid
 from .._physics.scales import Scales
 from .._physics.scene import Contact
@@ -201,11 +201,11 @@ def base_state(scene: Contact, grid: RadialGrid, gap, approach_velocity):
         return h_rigid, p, jnp.asarray(True)
 
     def residual(p):
-        return kappa * lub.gap_rate(grid, h_rigid + comp @ p, _full(grid, p), g) + v
+        return kappa * lub.gap_rate(grid, h_rigid + comp @ p, full_pressure(grid, p), g) + v
 
     def newton(_, p):
         h = h_rigid + comp @ p
-        bands = kappa * lub.gap_rate_bands(grid, h, _full(grid, p), g)
+        bands = kappa * lub.gap_rate_bands(grid, h, full_pressure(grid, p), g)
         jac = kappa * lub.operator_matrix(grid, h, g) + lub.band_matmul(bands, comp)
         return p - jnp.linalg.solve(jac, residual(p))
 
@@ -245,7 +245,7 @@ def _approach_point(scene: Contact, grid: RadialGrid, omega, gap, approach_veloc
     sb = _base_scales(scene, gap)
     p0 = p0_base * (sb.pressure / s.pressure)
     m, n = grid.n_free, grid.n
-    bands = kappa * lub.gap_rate_bands(grid, h0, _full(grid, p0), g)
+    bands = kappa * lub.gap_rate_bands(grid, h0, full_pressure(grid, p0), g)
     system = kappa * lub.operator_matrix(grid, h0, g) + 0.0j
     rhs = 1j * om * jnp.ones(m) - lub.band_matmul(bands, jnp.ones(n))
     matrix = scene.solid.compliance_matrix(s, grid)
@@ -260,7 +260,7 @@ def _approach_point(scene: Contact, grid: RadialGrid, omega, gap, approach_veloc
         p_hat = lu_solve(lu, rhs)
         if drift:
             _, rate_shift = jax.jvp(  # (kappa dA/dd) p_hat: every gap moved by dd
-                lambda dd: kappa * lub.gap_rate(grid, h0 + dd, _full(grid, p_hat), g),
+                lambda dd: kappa * lub.gap_rate(grid, h0 + dd, full_pressure(grid, p_hat), g),
                 (jnp.zeros(()),), (jnp.ones(()),))
             q = v * lu_solve(lu, rate_shift)  # -v d p_hat / d d
             p_hat = p_hat + lu_solve(lu, (c + om * dc) * (matrix[:m] @ q))

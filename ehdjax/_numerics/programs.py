@@ -209,7 +209,9 @@ def can_build_in_background() -> bool:
     patch of equinox's globals (``EQX_ON_ERROR=nan`` set before equinox loaded, as the
     commands do; ``ehdjax.internal.checks_without_callbacks``), since that patch is
     process-wide and not safe across threads."""
-    return os.environ.get("EQX_ON_ERROR") == "nan"
+    from .callbacks import equinox_reads_nan
+
+    return equinox_reads_nan()
 
 
 def cancel_pending() -> None:

@@ -19,10 +19,10 @@ instrument sees for a given k; ``spring_coupled_response`` solves the system wit
 spring and is tested to give the same G* for any k).
 
 Discretisation: exactly ``ehdjax.simulate``'s (the Reynolds finite volumes of
-``_lubrication`` with the matched far-field Robin condition and its outer force, the
+``_physics.lubrication`` with the matched far-field Robin condition and its outer force, the
 film's influence matrix with its outer tail), linearised, so G* is the small-amplitude
 limit of the time-domain solve on the same grid (tested). Each gap is solved in its own
-units (``_scales``: gap D, radius sqrt(2 R D), time 1/omega); in them the Reynolds
+units (``_physics.scales``: gap D, radius sqrt(2 R D), time 1/omega); in them the Reynolds
 matrix A (at h0 = 1 + r^2) and the film matrix M are the same for every (omega, D), and
 the film enters through one complex scalar ``z = i Omega factor`` (the solid's
 ``compliance_factor``, times its frequency-independent ``compliance_matrix``; Kelvin-Voigt

@@ -420,36 +420,50 @@ def sweep(scene: Scene, ts, values: Sequence[float], field: str = "velocity",
     path = resolve_field(scene, field)
     vals = _check_values(values, field, path)
     ts = _check_times(ts)
-    get = _getter(path)
-    batched = eqx.tree_at(get, scene, jnp.asarray(vals))
+    batched = eqx.tree_at(_getter(path), scene, jnp.asarray(vals))
     if grid is None:
         grid = sweep_grid(batched, float(np.asarray(ts)[-1]))
+    devices, mode = _devices_and_mode(devices, mode)
+    n_dev = min(len(devices), vals.size)
+    static = dict(path=path, grid=grid, options=options, mode=mode)
+    sol = _run_lanes(scene, ts, vals, devices[:n_dev], static)
+    result = _sweep_result(field, path, vals, batched, sol, mode, n_dev)
+    _warn_validity(result)
+    return result
+
+
+def _devices_and_mode(devices, mode: str) -> tuple[list, str]:
+    """The devices to run on (default ``jax.devices()``) and the mode "auto" resolves to."""
     devices = list(jax.devices() if devices is None else devices)
     if not devices:
         raise ValueError("sweep: devices must name at least one device")
     if mode == "auto":
         mode = "map" if devices[0].platform == "cpu" else "vmap"
+    return devices, mode
 
-    lanes = vals.size
-    n_dev = min(len(devices), lanes)
-    static = dict(path=path, grid=grid, options=options, mode=mode)
+
+def _run_lanes(scene, ts, vals, devices, static) -> Solution:
+    """The batched solution of every lane: sharded over ``devices`` if several, finished."""
     with checks_without_callbacks():
-        if n_dev > 1:
-            sol = _sharded(scene, ts, vals, devices[:n_dev], static)
+        if len(devices) > 1:
+            sol = _sharded(scene, ts, vals, devices, static)
         else:
             with jax.default_device(devices[0]):
                 sol = _sweep_compiled(scene, ts, jnp.asarray(vals), **static)
-        sol = jax.block_until_ready(sol)
-    velocities = np.broadcast_to(np.asarray(batched.drive.velocity, dtype=np.float64), (lanes,))
+        return jax.block_until_ready(sol)
+
+
+def _sweep_result(field, path, vals, batched, sol, mode, n_dev) -> SweepResult:
+    """The ``SweepResult`` of a finished batched solution, with its per-lane observables."""
+    velocities = np.broadcast_to(np.asarray(batched.drive.velocity, dtype=np.float64),
+                                 (vals.size,))
     host, dimple, h_inf, force = _observables(sol, velocities)
-    result = SweepResult(
+    return SweepResult(
         field=field, path=path, values=vals, scene=batched, solution=sol,
         dimple_time=dimple, h_inf=h_inf, final_force=force,
         status=host.status.astype(np.int64), t_final=host.t_final.astype(np.float64),
         steps=host.num_steps.astype(np.int64), mode=mode, n_devices=n_dev,
     )
-    _warn_validity(result)
-    return result
 
 
 def deal_lanes(values: np.ndarray, n_dev: int) -> np.ndarray:
@@ -481,8 +495,8 @@ def _sharded(scene, ts, vals, devices, static) -> Solution:
     assign = deal_lanes(vals, n_dev)
 
     # Dispatched one device after another; JAX's dispatch is asynchronous, so the devices
-    # run at once (on CPU too, one core each, now that the program holds no host
-    # callbacks: see callbacks.checks_without_callbacks). Except vmapped lanes on CPU:
+    # run at once (on CPU too, one core each, since the program holds no host callbacks:
+    # see callbacks.checks_without_callbacks). Except vmapped lanes on CPU:
     # two such programs running at once hung (measured, jax 0.10.2), so each waits for
     # the one before it.
     serial = devices[0].platform == "cpu" and static["mode"] == "vmap"

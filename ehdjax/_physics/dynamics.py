@@ -89,7 +89,7 @@ def force_weights(grid: RadialGrid) -> np.ndarray:
     return a[: grid.n_free]
 
 
-def _full(grid: RadialGrid, p_free):
+def full_pressure(grid: RadialGrid, p_free):
     """Pressure at all N nodes (the pinned outer node is zero for zero_pressure)."""
     if grid.n_free == grid.n:
         return p_free
@@ -133,7 +133,7 @@ def _spring_gap(grid, spring, groups, t, p, w):
 
 def _volume_rate(grid, groups, h, p):
     """kappa times the Reynolds operator at the free nodes."""
-    return groups.reynolds * lub.gap_rate(grid, h, _full(grid, p), groups.geometry)
+    return groups.reynolds * lub.gap_rate(grid, h, full_pressure(grid, p), groups.geometry)
 
 
 class ElasticDynamics(AbstractDynamics):
@@ -173,7 +173,7 @@ class ElasticDynamics(AbstractDynamics):
     def fields(self, t, p):
         w = self.compliance @ p
         h, x0, force = _spring_gap(self.grid, self.spring, self.groups, t, p, w)
-        return Fields(h=h, p=_full(self.grid, p), w=w, x0=x0, force=force)
+        return Fields(h=h, p=full_pressure(self.grid, p), w=w, x0=x0, force=force)
 
     def factor(self, mass, f, t, p, c, lu_of):
         """LU of ``W = M/c - J`` with J assembled from its structure, not by N tangents:
@@ -191,7 +191,7 @@ class ElasticDynamics(AbstractDynamics):
         m = grid.n_free
         h, _, _ = _spring_gap(grid, self.spring, self.groups, t, p, self.compliance @ p)
         kappa, g = self.groups.reynolds, self.groups.geometry
-        bands = kappa * lub.gap_rate_bands(grid, h, _full(grid, p), g)
+        bands = kappa * lub.gap_rate_bands(grid, h, full_pressure(grid, p), g)
         a = jnp.asarray(force_weights(grid))
         cp = self.padded_compliance
         w = ((cp[1: m + 1] + sigma * a[None, :]) / c
@@ -251,7 +251,7 @@ class ViscoelasticDynamics(AbstractDynamics):
         m = self.grid.n_free
         p, w = y[:m], y[m:]
         h, x0, force = _spring_gap(self.grid, self.spring, self.groups, t, p, w)
-        return Fields(h=h, p=_full(self.grid, p), w=w, x0=x0, force=force)
+        return Fields(h=h, p=full_pressure(self.grid, p), w=w, x0=x0, force=force)
 
     def factor(self, mass, f, t, y, c, lu_of):
         """Factor ``M/c - J`` through the Schur complement of the diagonal film block:
@@ -270,7 +270,7 @@ class ViscoelasticDynamics(AbstractDynamics):
         a = jnp.asarray(force_weights(grid))
         h, _, _ = _spring_gap(grid, self.spring, self.groups, t, p, w)
         kappa, g = self.groups.reynolds, self.groups.geometry
-        bands = kappa * lub.gap_rate_bands(grid, h, _full(grid, p), g)
+        bands = kappa * lub.gap_rate_bands(grid, h, full_pressure(grid, p), g)
         beta = self.tau / c + 1.0
         comp = self.compliance
 
@@ -281,7 +281,7 @@ class ViscoelasticDynamics(AbstractDynamics):
         w12_comp = cp[1: m + 1] / c - lub.band_matmul_padded(bands, cp)  # w12(comp)
 
         def w12_t(u):  # (m,) -> (n,)
-            return _full(grid, u) / c - lub.band_rmatmul(bands, u, n)
+            return full_pressure(grid, u) / c - lub.band_rmatmul(bands, u, n)
 
         s = (sigma * jnp.outer(jnp.ones(m) / c - lub.band_matmul(bands, jnp.ones(n)), a)
              - kappa * lub.operator_matrix(grid, h, g) + w12_comp / beta)

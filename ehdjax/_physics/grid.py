@@ -100,10 +100,6 @@ class RadialGrid:
         """Number of nodes whose pressure is unknown (the last is pinned for zero_pressure)."""
         return self.n if self.far_field == "matched" else self.n - 1
 
-    @property
-    def dr_center(self) -> float:
-        return float(self.r[1])
-
 
 def make_grid(
     n: int = 201,

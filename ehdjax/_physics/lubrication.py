@@ -1,6 +1,6 @@
 """The lubrication (Reynolds) operator: conservative finite volumes on the radial grid.
 
-Nondimensional Reynolds equation (see ``_scales``):
+Nondimensional Reynolds equation (see ``scales``):
 
     dh/dt = (1/r) d/dr ( r h^3 dp/dr ).
 
@@ -10,7 +10,7 @@ telescopes to the boundary flux and the discrete fluid volume is conserved to ro
 With the matched far field the boundary flux is the outer rigid-Reynolds one,
 ``r h^3 dp/dr = -4 g r_max^2 h^2 p`` at r_max (the SI Robin condition
 ``r h^3 dp/dr = -(2 r_max^2/R) h^2 p`` in these units, g the geometry group of
-``_scales.Groups``), which carries no time derivative.
+``scales.Groups``), which carries no time derivative.
 """
 
 from __future__ import annotations

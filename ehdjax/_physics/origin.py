@@ -23,7 +23,8 @@ import numpy as np
 FAR_FIELD_RATIO = 0.1
 #: Fewest far-field points an offset is read from.
 MIN_FAR_FIELD_POINTS = 3
-# Robust scores beyond this many robust sigmas are outliers (fitting._uncertainty's 3.5).
+# Robust scores beyond this many robust sigmas are outliers (as in fitting's model-free
+# noise estimate).
 _TRIM = 3.5
 
 
@@ -81,6 +82,17 @@ def estimate_distance_offset(f_Hz, D_m, G, viscosity_Pa_s: float, radius_m: floa
     only as max_ratio^(1/3)). Noise s (relative) adds a bias ``~ s^2 D`` through 1/G'' (1e-4 D at
     1 %) and a scatter ``~ s / sqrt(sum 1/y_k^2)``.
     """
+    f, d, g = _checked_inputs(f_Hz, D_m, G, viscosity_Pa_s, radius_m, max_ratio)
+    min_points = max(int(min_points), 1)
+    far = _far_field(g, max_ratio, min_points)
+    omega = 2.0 * math.pi * f[far]
+    y = 6.0 * math.pi * viscosity_Pa_s * radius_m**2 * omega / g.imag[far]
+    return _robust_offset(d[far] - y, y, min_points)
+
+
+def _checked_inputs(f_Hz, D_m, G, viscosity_Pa_s: float, radius_m: float,
+                    max_ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points as flat float64 f (Hz), D (m) and complex128 G (N/m), all checked."""
     f, d, g = (np.asarray(a).ravel() for a in (f_Hz, D_m, G))
     if not f.size == d.size == g.size:
         raise ValueError(f"f_Hz, D_m and G must have the same length, got {f.size}, "
@@ -98,8 +110,11 @@ def estimate_distance_offset(f_Hz, D_m, G, viscosity_Pa_s: float, radius_m: floa
             raise ValueError(f"{name} must be a positive number, got {value!r}")
     if not max_ratio > 0:
         raise ValueError(f"max_ratio must be positive, got {max_ratio!r}")
-    min_points = max(int(min_points), 1)
+    return f, d, g
 
+
+def _far_field(g: np.ndarray, max_ratio: float, min_points: int) -> np.ndarray:
+    """(K,) bool: the points with |G'| / G'' < max_ratio; fewer than min_points raise."""
     g_real, g_imag = g.real, g.imag
     positive = g_imag > 0
     ratio = np.full(g.size, np.inf)
@@ -114,11 +129,13 @@ def estimate_distance_offset(f_Hz, D_m, G, viscosity_Pa_s: float, radius_m: floa
             f"|G'|/G'' in the data is {closest:.3g}); measure farther from the film or "
             "raise max_ratio, which biases delta low by about max_ratio^2 D (elastic) "
             "or max_ratio tan(loss angle) D (viscoelastic film)")
-    omega = 2.0 * math.pi * f[far]
-    y = 6.0 * math.pi * viscosity_Pa_s * radius_m**2 * omega / g_imag[far]
-    estimates = d[far] - y
+    return far
+
+
+def _robust_offset(estimates: np.ndarray, y: np.ndarray, min_points: int) -> float:
+    """delta (m): the 1/y^2-weighted mean of the estimates, outliers trimmed (twice)."""
     weights = 1.0 / y**2
-    keep = np.ones(n_far, dtype=bool)
+    keep = np.ones(estimates.size, dtype=bool)
     delta = _weighted_mean(estimates, weights, keep)
     for _ in range(2):
         scores = (estimates - delta) / y
@@ -135,4 +152,5 @@ def estimate_distance_offset(f_Hz, D_m, G, viscosity_Pa_s: float, radius_m: floa
 
 
 def _weighted_mean(values, weights, keep) -> float:
+    """The mean of ``values[keep]`` with weights ``weights[keep]``."""
     return float(np.sum(weights[keep] * values[keep]) / np.sum(weights[keep]))

@@ -8,14 +8,6 @@ interpolation in time is needed.
 
 from __future__ import annotations
 
-import numpy as np
-
-
-def save_times_for(t_s: np.ndarray):
-    """Distinct measured times (sorted) and, per point, the index of its time."""
-    times, index = np.unique(np.asarray(t_s, dtype=np.float64), return_inverse=True)
-    return times, index
-
 
 def gap_at_points(sol, radius, time_index, r_points, xp=None):
     """Model gap at measured points, shape (P,), in m.

@@ -5,9 +5,9 @@ from __future__ import annotations
 from ehdjax.internal import Experiment
 from ehdjax.internal import run_sampling as sampling_for
 
-from ._context import _Context
-from ._model import fit_grid
-from ._result import ModelFit, RunPrediction
+from .._residuals.batch import fit_grid
+from .context import _Context
+from .result import ModelFit, RunPrediction
 
 
 def predict(experiment: Experiment, young_modulus: float, solid_viscosity: float | None,

@@ -10,8 +10,8 @@ import numpy as np
 
 from ehdjax.internal import Experiment, cut_force
 
-from ._model import fit_grid
-from ._settings import FitSettings
+from .._residuals.batch import fit_grid
+from .settings import FitSettings
 
 
 # The fit moves a force curve's cut to its model's gap at most this often.

@@ -13,7 +13,7 @@ import numpy as np
 
 from ehdjax.internal import baseline_columns
 
-from . import _uncertainty as unc
+from .._statistics import uncertainty as unc
 
 # A baseline that explains the curve to within this chi^2 per degree of freedom leaves
 # no signal to fit: 1 + 10 standard deviations of chi^2/dof (sqrt(2 / dof)) for ~800

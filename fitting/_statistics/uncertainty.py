@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from ._optimizer import active_set
+from .optimizer import active_set
 
 # The one-sided 95 % point of chi^2_1 (and of the 50:50 boundary mixture's tail).
 CHI2_ONE_SIDED_95 = 2.7055

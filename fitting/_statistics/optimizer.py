@@ -16,7 +16,7 @@ The transformation works on numpy arrays: its linear algebra is a few parameters
 and as eager JAX operations it compiled dozens of tiny programs per process (a warm
 `fit-modulus --example` compiled 93 programs, 87 of them such, with its bookkeeping),
 against microseconds in numpy. The Jacobian it consumes comes from the compiled
-forward-mode program (``_model``).
+forward-mode program (``fitting._residuals.model``).
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ fewer on short series), made orthogonal to the fit's own directions (its Jacobia
 for a force curve the baseline the fit eliminated), span such structure; their share of
 the residuals' sum of squares, against the rest's (or, where points are repeated, the
 pure error among the repeats, which needs no model at all), is F(k, nu) distributed. A
-p-value below 1e-3 is a MISFIT (``_data.summaries``).
+p-value below 1e-3 is a MISFIT (``noise.summaries``).
 
 This catches what the comparison of the residual rms with the noise estimated without
 the model cannot: structure much smaller than the noise but systematic (an unmodelled
@@ -28,7 +28,7 @@ _MIN_PURE_ERROR_DOF = 10
 
 def series_of(batch, response) -> dict:
     """{type: (ids (n,), coordinate (n,))} of the real points of each data type, in the
-    order of ``_data.split`` (``response``: the context's (ResponseSpec, ResponseData)
+    order of ``noise.split`` (``response``: the context's (ResponseSpec, ResponseData)
     or None): a profile is one run at one time (along r), a force curve
     one run (along t), a response series one run's G' or G'' at one frequency (along
     log D)."""
@@ -123,7 +123,7 @@ def _orthonormal(a: np.ndarray) -> np.ndarray:
 
 def baseline_span(batch) -> np.ndarray | None:
     """(n, 3 R) each force curve's baseline columns on its own rows of the force type's
-    real points (``_data.split``'s order), or None without force data."""
+    real points (``noise.split``'s order), or None without force data."""
     f_mask = np.asarray(batch.force_mask) > 0
     if not f_mask.any():
         return None

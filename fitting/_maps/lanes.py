@@ -48,7 +48,7 @@ class Lanes:
         self._live = 0
         self._pending: list[_Request] = []
         # Held by a lane for work it does outside the lane calls that must not run in two
-        # threads at once (tracing a program of its own: ``fitting._fit._passes``).
+        # threads at once (tracing a program of its own: ``fitting._procedure.fit._passes``).
         self.serial = threading.Lock()
 
     def run(self, jobs: Sequence[Callable[[], object]]) -> list:

@@ -7,14 +7,6 @@ import dataclasses
 import math
 
 
-# Relative standard error beyond which a parameter is reported as not identifiable.
-_IDENTIFIABLE_REL_ERR = 0.5
-
-
-# p-value below which the data support tau > 0.
-_LR_LEVEL = 0.05
-
-
 MODELS = ("auto", "elastic", "kelvin-voigt")
 
 

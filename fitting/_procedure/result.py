@@ -7,9 +7,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._model import Model
-from ._optimizer import Minimum
-from ._parameters import Layout
+from .._residuals.model import Model
+from .._residuals.parameters import Layout
+from .._statistics.optimizer import Minimum
 
 
 @dataclasses.dataclass
@@ -90,7 +90,7 @@ class FitResult:
     # model reaches the gap, and how many cuts and fits it took (``_ForceCuts.report``).
     force_cuts: dict = dataclasses.field(default_factory=dict)
     # Per AFM run with a baseline: {term: {value, unit, stderr, correlation_with_E,
-    # status}} for "offset" (N), "slope" (N/m), "drag" (N s/m) (``_baseline``).
+    # status}} for "offset" (N), "slope" (N/m), "drag" (N s/m) (``fitting._statistics.baseline``).
     baseline: dict = dataclasses.field(default_factory=dict)
     # Per response run: the distance origin (nm; true mean gap = recorded D minus it),
     # and its standard error (0 where given or held).

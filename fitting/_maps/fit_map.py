@@ -1,7 +1,7 @@
 """Fit every curve of a force map: ``fit_map``.
 
 Each curve is fitted as ``fit`` fits one (the same model choice, baseline, contact-point
-handling and numerical check), as a lane of ``fitting._lanes.Lanes``: a worker fits a
+handling and numerical check), as a lane of ``fitting._maps.lanes.Lanes``: a worker fits a
 chunk of curves at once, their evaluations gathered into one compiled call, every batch
 padded to the map's shapes so that a map compiles its programs once per worker. Chunks go
 to local worker processes (default) or to a Dask cluster (``scheduler``); the finished
@@ -26,18 +26,11 @@ from typing import Callable
 
 import numpy as np
 
-from ._settings import FitSettings
+from .._output.record import MAP_COLUMNS, curve_columns, fit_record, json_safe
+from .._procedure.settings import FitSettings
 
 # A lane call fits this many curves at once (each chunk a call's worth).
 DEFAULT_WIDTH = 8
-
-# The columns of map.csv, in order (the baseline's and its errors' after these).
-COLUMNS = ("index", "ix", "iy", "x_um", "y_um", "E_Pa", "E_Pa_stderr", "eta_s_Pa_s",
-           "eta_s_Pa_s_stderr", "eta_s_Pa_s_upper_95", "h00_nm", "h00_nm_stderr", "model",
-           "valid", "reason", "offset_N", "offset_N_stderr", "slope_N_per_m",
-           "slope_N_per_m_stderr", "drag_N_s_per_m", "drag_N_s_per_m_stderr",
-           "chi2_per_dof", "n_points", "iterations")
-
 
 class MapError(ValueError):
     """A map fit that cannot start as asked (the message names the folder or file)."""
@@ -45,7 +38,7 @@ class MapError(ValueError):
 
 @dataclasses.dataclass
 class MapResult:
-    """A fitted map: ``rows`` one dict per curve (``COLUMNS``), by index; ``out`` the
+    """A fitted map: ``rows`` one dict per curve (``MAP_COLUMNS``), by index; ``out`` the
     folder holding map.csv, map.json, curves.jsonl and the plots; ``fitted`` the curves
     fitted by this call (the others were finished before: resumed)."""
 
@@ -126,7 +119,7 @@ def fit_map(path, out, settings: FitSettings = MAP_SETTINGS, *, workers: int | N
         info["curves_per_minute"] = 60.0 * fitted / max(info["wall_time_s"], 1e-9)
     result = MapResult(rows, out, fitted, info["wall_time_s"], info)
     if complete:
-        from ._map_output import write_outputs
+        from .output import write_outputs
 
         write_outputs(result, force_map, plots)
     return result
@@ -289,12 +282,12 @@ def _fit_in_worker(chunk, settings, shapes, width, cache):
 def fit_curves(force_map, indices, settings: FitSettings, shapes=(0, 0, 0, 0),
                width: int = DEFAULT_WIDTH, cache=None) -> list:
     """Fit the curves ``indices`` of ``force_map`` together (``Lanes`` of ``width``): one
-    row (``COLUMNS``) per curve. What a worker runs; sets the process up for JAX
+    row (``MAP_COLUMNS``) per curve. What a worker runs; sets the process up for JAX
     (float64, one thread, callback-free checks) if nothing has yet."""
     _configure()
-    from ._fit import fit
-    from ._lanes import Lanes
-    from ._screen import no_film_reason
+    from .._procedure.fit import fit
+    from .lanes import Lanes
+    from .screen import no_film_reason
 
     lanes = Lanes(width, shapes)
 
@@ -312,7 +305,7 @@ def fit_curves(force_map, indices, settings: FitSettings, shapes=(0, 0, 0, 0),
 
 
 class _NoFilm(Exception):
-    """A curve with nothing to fit (``_screen.no_film_reason``): the message says why."""
+    """A curve with nothing to fit (``screen.no_film_reason``): the message says why."""
 
 
 def _configure() -> None:
@@ -330,48 +323,20 @@ def _configure() -> None:
 
 
 def _row(force_map, k: int, outcome) -> dict:
-    """One curve's row of map.csv from its fit (or the error that stopped it)."""
-    row = {name: None for name in COLUMNS}
-    x, y = force_map.x_m[k], force_map.y_m[k]
-    row.update(index=int(k), ix=int(force_map.ix[k]), iy=int(force_map.iy[k]),
-               x_um=None if not math.isfinite(x) else float(x) * 1e6,
-               y_um=None if not math.isfinite(y) else float(y) * 1e6, valid=False)
+    """One curve's row of map.csv (``MAP_COLUMNS``) from its fit record (or the error that
+    stopped it)."""
+    row = {name: None for name in MAP_COLUMNS}
+    row.update(index=k, ix=force_map.ix[k], iy=force_map.iy[k], x_um=force_map.x_m[k] * 1e6,
+               y_um=force_map.y_m[k] * 1e6, valid=False)
     if isinstance(outcome, _NoFilm):
         row["reason"] = _one_line(str(outcome))
-        return row
-    if isinstance(outcome, BaseException):
+    elif isinstance(outcome, BaseException):
         row["reason"] = _one_line(f"not fitted: {outcome}")
-        return row
-    result = outcome
-    name = next(iter(result.initial_gap_nm), None)
-    row.update(E_Pa=result.young_modulus_Pa, E_Pa_stderr=result.young_modulus_stderr_Pa,
-               eta_s_Pa_s=result.solid_viscosity_Pa_s,
-               eta_s_Pa_s_stderr=result.solid_viscosity_stderr_Pa_s,
-               eta_s_Pa_s_upper_95=result.solid_viscosity_upper_95_Pa_s,
-               h00_nm=result.initial_gap_nm.get(name),
-               h00_nm_stderr=result.initial_gap_stderr_nm.get(name), model=result.model,
-               chi2_per_dof=result.chi2_per_dof, n_points=result.n_points,
-               iterations=result.iterations)
-    terms = result.baseline.get(name, {})
-    for term, column in (("offset", "offset_N"), ("slope", "slope_N_per_m"),
-                         ("drag", "drag_N_s_per_m")):
-        entry = terms.get(term)
-        if entry is not None:
-            row[column], row[column + "_stderr"] = entry.get("value"), entry.get("stderr")
-    reason = _invalid_reason(result)
-    row["valid"], row["reason"] = reason is None, reason or ""
-    # JSON has no NaN or infinity: a number that could not be formed is null (empty in
-    # map.csv), never a string a reader would take for a value.
-    return {key: _finite(value) for key, value in row.items()}
-
-
-def _finite(value):
-    if isinstance(value, (bool, str)) or value is None:
-        return value
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    value = float(value)
-    return value if math.isfinite(value) else None
+    else:
+        row.update(curve_columns(fit_record(outcome, None)))
+        reason = _invalid_reason(outcome)
+        row["valid"], row["reason"] = reason is None, reason or ""
+    return json_safe(row)
 
 
 def _invalid_reason(result) -> str | None:

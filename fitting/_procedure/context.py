@@ -10,12 +10,12 @@ import numpy as np
 from ehdjax import make_grid
 from ehdjax.internal import MODEL_GAP_FLOOR_M, Experiment
 
-from . import _data
-from ._lack_of_fit import series_of
-from ._model import (Batch, Model, ResponseSpec, Tolerance, fit_grid, make_batch,
-                     response_data)
-from ._parameters import Layout, time_scale
-from ._settings import FitSettings
+from .._residuals.batch import Batch, ResponseSpec, fit_grid, make_batch, response_data
+from .._residuals.model import Model, Tolerance
+from .._residuals.parameters import Layout, time_scale
+from .._statistics import noise
+from .._statistics.lack_of_fit import series_of
+from .settings import FitSettings
 
 
 class _Context:
@@ -24,11 +24,11 @@ class _Context:
     def __init__(self, experiment: Experiment, runs, response_runs, settings: FitSettings,
                  say, cache, lanes=None):
         """``runs``: the time-domain runs (profiles, force); ``response_runs``: G*(f, D);
-        ``lanes``: the ``fitting._lanes.Lanes`` this fit is one lane of, or None."""
+        ``lanes``: the ``fitting._maps.lanes.Lanes`` this fit is one lane of, or None."""
         self.experiment, self.runs, self.settings, self.say = experiment, runs, settings, say
         self.response_runs = tuple(response_runs)
         self.cache, self.lanes = cache, lanes
-        self.data = _data.data_set(runs, settings.noise_nm, settings.force_noise_N,
+        self.data = noise.data_set(runs, settings.noise_nm, settings.force_noise_N,
                                    response_runs, settings.response_noise_N_per_m)
         self.batch: Batch | None = make_batch(
             runs, self.data.weights(), lanes.shapes if lanes is not None else (0, 0, 0, 0)
@@ -38,7 +38,7 @@ class _Context:
         if response_runs:
             self.response = (ResponseSpec.of(experiment, response_runs),
                              response_data(response_runs, self.data.response_weight()))
-        # The series the misfit test looks for smooth structure along (_lack_of_fit).
+        # The series the misfit test looks for smooth structure along (``fitting._statistics.lack_of_fit``).
         self.series = series_of(self.batch, self.response)
         head = self.batch.point_mask if self.batch is not None else np.zeros(0)
         self.point_mask = np.concatenate([head, np.ones(self.n_response)])

@@ -8,13 +8,14 @@ import math
 
 import numpy as np
 
-from . import _uncertainty as unc
-from ._context import _Context
-from ._model import Model, Tolerance, wider
-from ._optimizer import Minimum, gauss_newton_step, minimise, standard_errors
-from ._parameters import Layout, bounds, trust_radius
-from ._result import ModelFit
-from ._statistics import _misfit, _sigma2
+from .._residuals.batch import wider
+from .._residuals.model import Model, Tolerance
+from .._residuals.parameters import Layout, bounds, trust_radius
+from .._statistics import uncertainty as unc
+from .._statistics.optimizer import Minimum, gauss_newton_step, minimise, standard_errors
+from .context import _Context
+from .result import ModelFit
+from .summary import _misfit, _sigma2
 
 
 def _start_theta(layout: Layout, e_start, tau_start):
@@ -187,7 +188,7 @@ def _refined(n: int) -> int:
 def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum, model: Model):
     """Corrections (nm) of the N-grid residuals at the optimum, their error, and the
     correction of the probe's own force residuals (no baseline projected out, for the
-    baseline's coefficients: ``_baseline``); (None, None, None) where a grid failed.
+    baseline's coefficients: ``fitting._statistics.baseline``); (None, None, None) where a grid failed.
 
     The residuals are compared without the baseline projected out and the correction
     projected afterwards (the projection is linear, so the fit's correction is the same),

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._map import COLUMNS
+from .._output.record import MAP_COLUMNS
 
 
 def write_outputs(result, force_map, plots: bool = True) -> None:
@@ -30,9 +30,9 @@ def _csv_text(rows) -> str:
 
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(COLUMNS)
+    writer.writerow(MAP_COLUMNS)
     for row in rows:
-        writer.writerow([_cell(row.get(name)) for name in COLUMNS])
+        writer.writerow([_cell(row.get(name)) for name in MAP_COLUMNS])
     return buffer.getvalue()
 
 

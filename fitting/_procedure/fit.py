@@ -38,30 +38,30 @@ from ehdjax import require_x64
 from ehdjax.internal import cancel_pending
 from ehdjax.internal import Experiment, ExperimentError
 
-from ._checked import (_SCAN_LOG_E, _check_models, _extend_with_tau, _fit_checked,
-                       _fit_viscous, _scan_model, _scan_young_modulus, _settle_elastic,
-                       _start_theta)
-from ._context import _Context
-from ._force_cuts import _ForceCuts, _model_cuts
-from ._parameters import Layout
-from ._prediction import _prediction
-from ._result import FitResult
-from ._settings import FitSettings
-from ._statistics import _likelihood_ratio, _summarise
+from .._residuals.parameters import Layout
+from .checked import (_SCAN_LOG_E, _check_models, _extend_with_tau, _fit_checked,
+                      _fit_viscous, _scan_model, _scan_young_modulus, _settle_elastic,
+                      _start_theta)
+from .context import _Context
+from .force_cuts import _ForceCuts, _model_cuts
+from .prediction import _prediction
+from .result import FitResult
+from .settings import FitSettings
+from .summary import _likelihood_ratio, _summarise
 
 
 def fit(experiment: Experiment, settings: FitSettings = FitSettings(),
         progress: Callable[[str], None] | None = None, cache=None,
         keep_prediction: bool = False, lanes=None) -> FitResult:
     """Fit the film of ``experiment`` to its measured profiles and force curves (all runs
-    jointly, each data type weighed by its own noise: ``fitting._data``).
+    jointly, each data type weighed by its own noise: ``fitting._statistics.noise``).
 
     ``progress`` receives one line per iteration; ``cache`` is a folder that keeps the
     compiled programs between processes (``ehdjax.internal.cache_dir()``; None: none).
     ``keep_prediction``: keep the headline model at its optimum in ``result.prediction``
     (to plot it), taken from the fit's own last evaluation there: what ``predict`` gives,
     on the fit's grid and at its tolerance, with no program of its own to build.
-    ``lanes``: the ``fitting._lanes.Lanes`` this fit is one lane of (``fit_map``: its
+    ``lanes``: the ``fitting._maps.lanes.Lanes`` this fit is one lane of (``fit_map``: its
     evaluations are made with the other lanes' in one call), or None.
 
     Raises ``ExperimentError`` when a run has no data to fit (profiles or force),

@@ -7,7 +7,7 @@ type is multiplied by a weight (residual units per metre, per newton, per N/m) s
 unit of residual is the same fraction of each type's noise: the *reference* type (profiles
 when there are any, else force, else G*) is in its natural unit (nm, pN, or mN/m), and
 every other type is scaled by the ratio of the two noises, each estimated without the
-model (``_uncertainty``: local cubic fits along r within a profile, along t within a
+model (``uncertainty``: local cubic fits along r within a profile, along t within a
 force curve, along log D within a frequency's G' and G'') unless the user gives it. The fit's one sigma^2 (from the residuals,
 or the given noise) then sets every type's noise, and each type is also checked against its
 own model-free noise, so a misfit in one type is never hidden by many good points of
@@ -24,7 +24,7 @@ import numpy as np
 
 from ehdjax.internal import ExperimentError
 
-from . import _uncertainty as unc
+from . import uncertainty as unc
 
 # Residuals below these are never a misfit (the forward model's own accuracy): 0.1 nm of
 # gap; a force the solver resolves to about 1e-4 of the largest measured force.
@@ -71,7 +71,7 @@ class DataSet(NamedTuple):
     unit: str  # the residual unit ("nm", "pN" or "mN_per_m")
 
     def weights(self) -> tuple[float, float]:
-        """(per m, per N) for ``fitting._model.make_batch``."""
+        """(per m, per N) for ``fitting._residuals.batch.make_batch``."""
         by_name = {t.name: t.weight for t in self.types}
         return by_name.get("profiles", 1e9), by_name.get("force", 1e12)
 
@@ -162,12 +162,12 @@ def summaries(data: DataSet, residuals, batch, n_response: int, sigma2: float,
               jacobian=None, series=None, structure_is_misfit: bool = True) -> dict:
     """Per type: points, the fit's noise, the model-free noise, the residual rms (each in
     the type's unit), the smooth-structure test of its residuals (with the fit's
-    ``jacobian`` and the types' ``series``, ``_lack_of_fit.series_of``) and whether either
+    ``jacobian`` and the types' ``series``, ``lack_of_fit.series_of``) and whether either
     says misfit: residuals far above the model-free noise, or structure the model leaves
     (p below ``MISFIT_ALPHA``). ``structure_is_misfit`` False: the test is reported but
     decides nothing (residuals not corrected for the fit grid's error carry that error's
     smooth structure)."""
-    from ._lack_of_fit import MISFIT_ALPHA, baseline_span, lack_of_fit
+    from .lack_of_fit import MISFIT_ALPHA, baseline_span, lack_of_fit
 
     parts = split(residuals, batch, n_response)
     rows = split(jacobian, batch, n_response) if jacobian is not None else {}
@@ -211,7 +211,7 @@ def misfit_reason(name: str, entry: dict, unit: str) -> str:
 
 def misfit(t: DataType, rms: float) -> bool:
     """Residual rms (the type's unit) far above its model-free noise
-    (``_uncertainty.misfit_ratio``); never when that noise is unknown."""
+    (``uncertainty.misfit_ratio``); never when that noise is unknown."""
     if t.noise_model_free is None or not math.isfinite(rms):
         return False
     return rms > unc.misfit_ratio(t.windows) * max(t.noise_model_free, t.resolution)

@@ -8,13 +8,16 @@ import math
 
 import numpy as np
 
-from . import _data
-from . import _uncertainty as unc
-from ._baseline import baselines
-from ._context import _Context
-from ._optimizer import Minimum, gauss_newton_step, standard_errors, with_offset
-from ._result import FitResult, ModelFit
-from ._settings import _IDENTIFIABLE_REL_ERR, _LR_LEVEL
+from .._statistics import noise
+from .._statistics import uncertainty as unc
+from .._statistics.baseline import baselines
+from .._statistics.model_choice import viscous_term_test
+from .._statistics.optimizer import Minimum, gauss_newton_step, standard_errors, with_offset
+from .context import _Context
+from .result import FitResult, ModelFit
+
+# Relative standard error beyond which a parameter is reported as not identifiable.
+_IDENTIFIABLE_REL_ERR = 0.5
 
 
 def _sigma2(ctx: _Context, mf_min: Minimum) -> float:
@@ -32,10 +35,10 @@ def _rms(ctx: _Context, mf: ModelFit) -> float:
 
 def _misfit(ctx: _Context, mf: ModelFit, need_estimate=True) -> bool:
     """Residuals of some data type far above its noise estimated without the model
-    (``_data.misfit``); without any such estimate, ``not need_estimate``."""
+    (``noise.misfit``); without any such estimate, ``not need_estimate``."""
     if all(t.noise_model_free is None for t in ctx.data.types):
         return not need_estimate
-    summary = _data.summaries(ctx.data, mf.minimum.residuals, ctx.batch, ctx.n_response,
+    summary = noise.summaries(ctx.data, mf.minimum.residuals, ctx.batch, ctx.n_response,
                               1.0, mf.minimum.jacobian, ctx.series)
     return any(entry["misfit"] for entry in summary.values())
 
@@ -46,21 +49,79 @@ def _likelihood_ratio(fits: dict, ctx: _Context) -> dict:
     el, kv = fits["elastic"], fits["kelvin-voigt"]
     if not kv.layout.fit_tau:
         return {}
-    sigma2 = _sigma2(ctx, kv.minimum)
-    stat, p = unc.likelihood_ratio(el.loss, kv.loss, sigma2)
-    return {"statistic": stat, "p_value": p, "level": _LR_LEVEL,
-            "viscous_supported": bool(p < _LR_LEVEL),
-            "null_distribution": "0.5 chi2_0 + 0.5 chi2_1 (tau = 0 on the boundary)"}
+    return viscous_term_test(el.loss, kv.loss, _sigma2(ctx, kv.minimum))
 
 
 def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
+    """The ``FitResult`` of the headline model's fit ``fits[headline]``: its parameters in
+    SI with their errors, the bounds of what the data cannot pin, every data type's
+    noise and misfit, the warnings, and each model's own summary."""
     s = ctx.settings
     mf = fits[headline]
     m = mf.minimum
-    layout, fixed = mf.layout, mf.fixed
-    keep = ctx.point_mask > 0
-    j = m.jacobian[keep]
+    layout = mf.layout
     sigma2 = _sigma2(ctx, m)
+    cov, se, corr = _covariance(ctx, mf, sigma2)
+    e, e_se, eta, eta_se = _film(layout, mf.fixed, m.theta, cov, len(ctx.runs))
+    warnings_ = list(ctx.warnings)
+    ident, upper_eta = _identifiability(ctx, fits, headline, sigma2, (e, e_se, eta, eta_se),
+                                        warnings_)
+    h00, h00_se, origin, origin_se = _offsets(ctx, layout, mf.fixed, m.theta, se)
+    apex, apex_se, drift = _apexes(ctx, layout, m.theta, se, cov)
+    baseline, baseline_warnings = baselines(ctx, mf, cov, sigma2)
+    warnings_.extend(baseline_warnings)
+    # Without the numerical check the residuals keep the fit grid's own error, smooth
+    # along every series: the structure test is then reported, not decisive.
+    data = noise.summaries(ctx.data, m.residuals, ctx.batch, ctx.n_response, sigma2,
+                           m.jacobian, ctx.series, structure_is_misfit=s.numerical_check)
+    warnings_ = _data_warnings(ctx, data, warnings_)
+    misfit = any(entry["misfit"] for entry in data.values())
+    profiles = data.get("profiles", {})
+    if mf.numerical_passed is False:
+        warnings_.append("the numerical error could not be brought below "
+                         f"{s.numerical_tolerance:g} standard errors within "
+                         f"max_grid_n = {s.max_grid_n}: see numerical_error")
+    converged = all(f.minimum.converged for f in fits.values())
+    reason = m.reason
+    for name, other in fits.items():
+        if not other.minimum.converged and name != headline:
+            reason = f"{name} fit: {other.minimum.reason}"
+    return FitResult(
+        model=headline,
+        young_modulus_Pa=e, young_modulus_stderr_Pa=e_se,
+        solid_viscosity_Pa_s=eta, solid_viscosity_stderr_Pa_s=eta_se,
+        solid_viscosity_upper_95_Pa_s=upper_eta,
+        initial_gap_nm=h00, initial_gap_stderr_nm=h00_se,
+        parameter_names=layout.names([r.name for r in ctx.runs],
+                                     [r.name for r in ctx.response_runs]),
+        correlation=np.where(np.isfinite(corr), corr, np.nan).tolist(),
+        noise_nm=profiles.get("noise_nm"), noise_model_free_nm=profiles.get(
+            "noise_model_free_nm"), residual_rms_nm=profiles.get("residual_rms_nm"),
+        chi2_per_dof=noise.chi2_per_point(ctx.data, m.residuals, ctx.batch, ctx.n_response),
+        misfit=misfit,
+        fits={name: _fit_summary(ctx, f) for name, f in fits.items()},
+        likelihood_ratio=lr,
+        grid_n=mf.grid_n,
+        numerical_shift=_physical(mf, mf.numerical_shift, ctx),
+        numerical_error=_physical(mf, mf.numerical_error, ctx),
+        numerical_check_passed=mf.numerical_passed,
+        n_points=ctx.n_points, n_parameters=int(m.theta.size),
+        iterations=sum(f.iterations for f in fits.values()),
+        converged=converged, reason=reason, valid=converged and not misfit,
+        warnings=warnings_, identifiability=ident,
+        loss_history=[float(x) for x in m.history], wall_time_s=0.0, timing_s={},
+        settings=dataclasses.asdict(s), data=data, baseline=baseline,
+        distance_offset_nm=origin, distance_offset_stderr_nm=origin_se,
+        apex_um=apex, apex_stderr_um=apex_se, apex_drift_um_per_s=drift,
+    )
+
+
+def _covariance(ctx: _Context, mf: ModelFit, sigma2: float):
+    """The parameters' covariance at the optimum (theta units; inf where the free
+    parameters' information matrix is singular, 0 for those on a bound), their standard
+    errors and their correlation matrix (NaN where an error is 0)."""
+    m = mf.minimum
+    j = m.jacobian[ctx.point_mask > 0]
     _, free = gauss_newton_step(m.jacobian, m.residuals, mf.lower, mf.upper, m.theta)
     cov = np.zeros((m.theta.size, m.theta.size))
     if np.any(free):
@@ -71,19 +132,35 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
     se = np.sqrt(np.clip(np.diag(cov), 0, np.inf))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)
-    log_e, tau, offsets = layout.unpack(m.theta, fixed, len(ctx.runs))
+    return cov, se, corr
+
+
+def _film(layout, fixed, theta, cov, n_runs: int) -> tuple[float, float, float, float]:
+    """(E Pa, its standard error, eta_s Pa s, its standard error) from theta's log E and
+    tau = eta_s / E (eta_s's error by the delta method with the tau-log E covariance)."""
+    log_e, tau, _ = layout.unpack(theta, fixed, n_runs)
     e, tau = math.exp(float(log_e)), float(tau)
     ie, it = layout.index("log_E"), layout.index("tau_s")
     var_le = cov[ie, ie] if ie is not None else 0.0
     e_se = e * math.sqrt(var_le)
     eta = tau * e if layout.viscoelastic else 0.0
     eta_se = 0.0
-    if it is not None:  # eta = tau E: the delta method with the tau-log E covariance
+    if it is not None:
         c_te = cov[it, ie] if ie is not None else 0.0
         eta_se = math.sqrt(max(0.0, e**2 * cov[it, it] + eta**2 * var_le + 2 * e * eta * c_te))
-    names = layout.names([r.name for r in ctx.runs], [r.name for r in ctx.response_runs])
+    return e, e_se, eta, eta_se
+
+
+def _identifiability(ctx: _Context, fits: dict, headline: str, sigma2: float, film,
+                     warnings_: list) -> tuple[dict, float | None]:
+    """Whether the data pin E and eta_s (``identifiability``), with E's 95 % lower bound
+    where they do not, and eta_s's 95 % upper bound (Pa s, or None) where no viscous term
+    is supported; a warning appended for an unpinned E."""
+    mf = fits[headline]
+    m, layout = mf.minimum, mf.layout
+    e, e_se, eta, eta_se = film
+    ie, it = layout.index("log_E"), layout.index("tau_s")
     ident = {}
-    warnings_ = list(ctx.warnings)
     if ie is not None and not (math.isfinite(e_se) and e_se < _IDENTIFIABLE_REL_ERR * e):
         bound = unc.profile_bound(_corrected(mf), m.theta, m.loss,
                                   unc.CHI2_ONE_SIDED_95 * sigma2, ie, -1.0, math.log(2.0),
@@ -103,28 +180,34 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
                                   "bound"}
     elif it is not None:
         ident["eta_s"] = {"identifiable": bool(eta_se < _IDENTIFIABLE_REL_ERR * max(eta, 1e-300))}
+    return ident, upper_eta
 
+
+def _offsets(ctx: _Context, layout, fixed, theta, se) -> tuple[dict, dict, dict, dict]:
+    """Per run: h00 (nm) and its standard error (0 where held); per response run: the
+    distance origin (nm) and its standard error (0 where given or held)."""
     h00, h00_se = {}, {}
+    _, _, offsets = layout.unpack(theta, fixed, len(ctx.runs))
     free_cols = dict(zip(layout.free_gap_runs, range(layout.n_material, layout.size)))
     for i, run in enumerate(ctx.runs):
         h00[run.name] = run.initial_gap_m * 1e9 + float(offsets[i])
         h00_se[run.name] = float(se[free_cols[i]]) if i in free_cols else 0.0
-
     origin, origin_se = {}, {}
     free_origin = {i: layout.distance_start + col
                    for col, i in enumerate(layout.free_distance_runs)}
-    moved = layout.distances(m.theta)
+    moved = layout.distances(theta)
     for i, run in enumerate(ctx.response_runs):
         origin[run.name] = run.distance_offset_m * 1e9 + float(moved[i])
         origin_se[run.name] = float(se[free_origin[i]]) if i in free_origin else 0.0
-    apex, apex_se, drift = _apexes(ctx, layout, m.theta, se, cov)
-    baseline, baseline_warnings = baselines(ctx, mf, cov, sigma2)
-    warnings_.extend(baseline_warnings)
-    # Without the numerical check the residuals keep the fit grid's own error, smooth
-    # along every series: the structure test is then reported, not decisive.
-    data = _data.summaries(ctx.data, m.residuals, ctx.batch, ctx.n_response, sigma2,
-                           m.jacobian, ctx.series, structure_is_misfit=s.numerical_check)
-    if not s.numerical_check:
+    return h00, h00_se, origin, origin_se
+
+
+def _data_warnings(ctx: _Context, data: dict, warnings_: list) -> list:
+    """``warnings_`` with what every data type's summary says: smooth structure left by an
+    unchecked fit, a MISFIT (first), too few points to estimate its noise without the
+    model."""
+    warnings_ = list(warnings_)
+    if not ctx.settings.numerical_check:
         for name, entry in data.items():
             test = entry["lack_of_fit"]
             if test is not None and test["p_value"] < 1e-3:
@@ -132,53 +215,16 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
                     f"{name} residuals keep smooth structure (p = {test['p_value']:.2g}); "
                     "with the numerical check skipped, the fit grid's own error may be it: "
                     "rerun without --no-numerical-check to tell")
-    misfit = any(entry["misfit"] for entry in data.values())
-    chi2 = _data.chi2_per_point(ctx.data, m.residuals, ctx.batch, ctx.n_response)
     for t in ctx.data.types:
         entry, u = data[t.name], t.unit
         if entry["misfit"]:
-            warnings_.insert(0, "MISFIT: " + _data.misfit_reason(t.name, entry, u))
+            warnings_.insert(0, "MISFIT: " + noise.misfit_reason(t.name, entry, u))
         if t.noise_model_free is None:
             where = {"profiles": "profile", "force": "force curve",
                      "response": "frequency"}[t.name]
             warnings_.append(f"too few points per {where} (< 7) to estimate the {t.name}' "
                              "noise without the model: a misfit cannot be detected")
-    profiles = data.get("profiles", {})
-    if mf.numerical_passed is False:
-        warnings_.append("the numerical error could not be brought below "
-                         f"{s.numerical_tolerance:g} standard errors within "
-                         f"max_grid_n = {s.max_grid_n}: see numerical_error")
-    converged = all(f.minimum.converged for f in fits.values())
-    reason = m.reason
-    for name, other in fits.items():
-        if not other.minimum.converged and name != headline:
-            reason = f"{name} fit: {other.minimum.reason}"
-    return FitResult(
-        model=headline,
-        young_modulus_Pa=e, young_modulus_stderr_Pa=e_se,
-        solid_viscosity_Pa_s=eta, solid_viscosity_stderr_Pa_s=eta_se,
-        solid_viscosity_upper_95_Pa_s=upper_eta,
-        initial_gap_nm=h00, initial_gap_stderr_nm=h00_se,
-        parameter_names=names,
-        correlation=np.where(np.isfinite(corr), corr, np.nan).tolist(),
-        noise_nm=profiles.get("noise_nm"), noise_model_free_nm=profiles.get(
-            "noise_model_free_nm"), residual_rms_nm=profiles.get("residual_rms_nm"),
-        chi2_per_dof=chi2, misfit=misfit,
-        fits={name: _fit_summary(ctx, f) for name, f in fits.items()},
-        likelihood_ratio=lr,
-        grid_n=mf.grid_n,
-        numerical_shift=_physical(mf, mf.numerical_shift, ctx),
-        numerical_error=_physical(mf, mf.numerical_error, ctx),
-        numerical_check_passed=mf.numerical_passed,
-        n_points=ctx.n_points, n_parameters=int(m.theta.size),
-        iterations=sum(f.iterations for f in fits.values()),
-        converged=converged, reason=reason, valid=converged and not misfit,
-        warnings=warnings_, identifiability=ident,
-        loss_history=[float(x) for x in m.history], wall_time_s=0.0, timing_s={},
-        settings=dataclasses.asdict(s), data=data, baseline=baseline,
-        distance_offset_nm=origin, distance_offset_stderr_nm=origin_se,
-        apex_um=apex, apex_stderr_um=apex_se, apex_drift_um_per_s=drift,
-    )
+    return warnings_
 
 
 def _apexes(ctx: _Context, layout, theta, se, cov) -> tuple[dict, dict, dict]:
