@@ -177,14 +177,14 @@ def _run(args) -> int:
         return 1
     from ._output.record import fit_record
 
-    payload = fit_record(result, path)
+    record = fit_record(result, path)
     try:
         with atomic_output(args.out, args.force) as tmp:
-            (tmp / "fit.json").write_text(json.dumps(payload, indent=2) + "\n")
+            (tmp / "fit.json").write_text(json.dumps(record, indent=2, allow_nan=False) + "\n")
             from ._output.plots import write_plots
             from ._output.report import write_report
 
-            (tmp / "report.md").write_text(write_report(result, payload, plots=not args.no_plots))
+            (tmp / "report.md").write_text(write_report(result, record, plots=not args.no_plots))
             if not args.no_plots:
                 write_plots(tmp, fitted_experiment(experiment, result), result,
                             result.prediction)

@@ -13,6 +13,11 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+# equinox reads its check mode (EQX_ON_ERROR) once, at import: imported here, before any
+# test sets the variable (a command's set-up called in-process does), every test of the
+# run sees the mode the run started with, whatever ran before it.
+import equinox  # noqa: E402, F401
+
 
 import pytest  # noqa: E402
 
@@ -22,8 +27,9 @@ import pytest  # noqa: E402
 # for data of one shape), and each module's programs are dropped after it
 # (``_release_compiled_programs``): the cache gives them back from disk in a fraction of
 # a second instead of 5-20 s of XLA. What XLA compiles is the same either way, so no
-# test's outcome depends on what ran before it. A fresh folder per run, never the user's
-# ``~/.cache``, removed at the end by the process that made it.
+# test's outcome depends on what ran before it (JAX writes an entry in place: a worker that
+# reads one the other is writing warns and compiles it again). A fresh folder per run,
+# never the user's ``~/.cache``, removed at the end by the process that made it.
 if "EHDJAX_TEST_XLA_CACHE" not in os.environ:
     os.environ["EHDJAX_TEST_XLA_CACHE"] = tempfile.mkdtemp(prefix="ehdjax-tests-")
     _MADE_HERE = True
@@ -35,7 +41,7 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 def pytest_unconfigure(config):
     if _MADE_HERE:
-        shutil.rmtree(os.environ["EHDJAX_TEST_XLA_CACHE"], ignore_errors=True)
+        shutil.rmtree(os.environ.pop("EHDJAX_TEST_XLA_CACHE"), ignore_errors=True)
 
 
 @pytest.fixture(scope="module", autouse=True)

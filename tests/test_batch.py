@@ -106,8 +106,10 @@ def test_a_program_is_exported_whatever_set_the_environment_before(tmp_path, mon
     # read its mode. The variable then says nothing of the mode: a trace that took it at
     # its word would hold host callbacks, which no exported program can, and write none.
     # The test of this file's export must pass whichever test ran first in the process.
-    import equinox  # noqa: F401  (equinox reads its mode now, before the variable)
+    from ehdjax._numerics.callbacks import equinox_mode
 
+    if equinox_mode() == "nan":  # the run was started with EQX_ON_ERROR=nan
+        pytest.skip("equinox traces its nan form already: there is nothing to patch")
     monkeypatch.setenv("EQX_ON_ERROR", "nan")
     ts = np.linspace(0, 20, 5)
     row = run_parameters(0.2, 0.0175, 165.3, ([20.0], [137e-9]), 2.5e-6, 1.08e6, 0.5)
@@ -116,6 +118,22 @@ def test_a_program_is_exported_whatever_set_the_environment_before(tmp_path, mon
                                   ej.make_grid(n=41), cache=cache)
     assert one.finished
     assert len(list((cache / "programs").glob("*.jaxexport"))) == 1
+
+
+def test_the_check_mode_is_equinox_own_not_the_variable_nor_the_patch(monkeypatch):
+    # equinox_mode is what equinox read at import: neither the variable set later nor
+    # checks_without_callbacks' patch (in force while a program is traced) changes it,
+    # so no other thread starts tracing on the strength of a patch it does not hold.
+    from ehdjax._numerics.callbacks import (checks_without_callbacks, equinox_mode,
+                                            equinox_reads_nan)
+    from ehdjax._numerics.programs import can_build_in_background
+
+    mode = equinox_mode()
+    monkeypatch.setenv("EQX_ON_ERROR", "off" if mode == "nan" else "nan")
+    assert equinox_mode() == mode
+    with checks_without_callbacks():
+        assert equinox_mode() == mode
+        assert equinox_reads_nan() == can_build_in_background() == (mode == "nan")
 
 
 def test_one_program_for_a_viscoelastic_layer():

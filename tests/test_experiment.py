@@ -32,8 +32,8 @@ def _load_module():
 ex = _load_module()
 ExperimentError = ex.ExperimentError
 
-# The example of data-format.md: its tables and values, without its unit comments and
-# blank lines.
+# The paper's apparatus and two runs (docs/data-format.md's own example, as written, is
+# read by ``test_the_documented_example_loads_as_written``).
 EXAMPLE_TOML = "# experiment.toml\n" + APPARATUS_TOML + """\
 # thickness_um = 330        # optional: absent means a half-space
 
@@ -128,6 +128,23 @@ def test_example_loads_in_si(tmp_path):
         np.testing.assert_allclose(got, rows[:, column] * scale, rtol=1e-15)
     assert v69.t_end_s == 3.0
     assert v69.motor_stop_s is None and v69.duration_s is None
+
+
+def test_the_documented_example_loads_as_written(tmp_path):
+    # docs/data-format.md's first TOML block, with its comments and commented-out keys,
+    # is what a user copies: it must load as it stands (its run with profiles beside a
+    # CSV, its other run simulated only).
+    import re
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "data-format.md"
+    toml = re.findall(r"```toml\n(.*?)```", docs.read_text(), re.S)[0]
+    exp = ex.load_experiment(write_experiment(tmp_path, toml, v69=None))
+    assert (exp.viscosity_Pa_s, exp.radius_m, exp.stiffness_N_per_m) == (0.2, 0.0175, 165.3)
+    assert exp.thickness_m is None
+    measured, simulated = exp.runs
+    assert measured.name == "v137" and measured.has_profiles
+    assert simulated.initial_gap_m == pytest.approx(2500e-9, rel=1e-15)
+    assert simulated.duration_s == 40 and not simulated.has_profiles
 
 
 def test_initial_gap_estimated_from_earliest_profile(tmp_path):

@@ -12,6 +12,7 @@ truth's recommended size (50 pN) and require the truth within 3 standard errors 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -55,22 +56,33 @@ def _within(value, truth, stderr, limit=3.0):
     assert stderr > 0 and abs(value - truth) < limit * stderr, (value, truth, stderr)
 
 
-def _fit(tmp_path_factory, case, noise=None, seed=0, extra=""):
+def _fit(tmp_path_factory, case, noise=None, seed=0, extra="",
+         settings=fitting.FitSettings()):
     truth = _truth(case)
     folder = tmp_path_factory.mktemp(case)
     path = _copy(case, folder, truth["noise_N"] if noise is None else noise, seed, extra)
     experiment = fitting.load_experiment(path)
-    return experiment, fitting.fit(experiment), truth
+    return experiment, fitting.fit(experiment, settings), truth
+
+
+# The trigger curve comes within 13 nm of the film: its fit ends on 121 nodes or more
+# (from 41 or 81 the numerical check sends it on to 161), so it starts there.
+TRIGGER = fitting.FitSettings(grid_n=121)
 
 
 @pytest.fixture(scope="module")
 def trigger(tmp_path_factory):
-    return _fit(tmp_path_factory, "afm_trigger")
+    return _fit(tmp_path_factory, "afm_trigger", settings=TRIGGER)
 
 
 @pytest.fixture(scope="module")
 def trigger_noise_free(tmp_path_factory):
-    return _fit(tmp_path_factory, "afm_trigger", noise=0.0)
+    # Told the noisy curve's noise, the fit weighs and checks as it does the noisy one's
+    # (estimated from noise-free data, the noise is the model's resolution, and the
+    # numerical check would refine the grid for errors far below the noisy error bars
+    # the bias is measured against).
+    return _fit(tmp_path_factory, "afm_trigger", noise=0.0, settings=dataclasses.replace(
+        TRIGGER, force_noise_N=_truth("afm_trigger")["noise_N"]))
 
 
 def test_approach_gives_h00_without_a_far_field(tmp_path):

@@ -140,12 +140,12 @@ def test_line_scan_report_and_plots(line_fit, tmp_path):
     from fitting._output.report import summary, write_report
     from fitting._output.record import fit_record
 
-    payload = fit_record(result, experiment.path)
-    assert set(payload["apex_um"]) == {"run0", "run1"}
-    assert len(payload["apex_um"]["run0"]) == len(payload["apex_um_stderr"]["run0"]) == 1
+    record = fit_record(result, experiment.path)
+    assert set(record["apex_um"]) == {"run0", "run1"}
+    assert len(record["apex_um"]["run0"]) == len(record["apex_um_stderr"]["run0"]) == 1
     text = summary(result)
     assert "apex[run0] = x " in text and "apex[run1] = x " in text
-    assert "| run0 |" in write_report(result, payload)
+    assert "| run0 |" in write_report(result, record)
     write_plots(tmp_path, experiment, result, result.prediction)
     assert (tmp_path / "profiles.png").stat().st_size > 0
 
@@ -200,13 +200,13 @@ def test_a_drifting_apex_report_and_plots(drift_fit, tmp_path):
     from fitting._output.report import summary, write_report
     from fitting._output.record import fit_record
 
-    payload = fit_record(result, experiment.path)
-    assert len(payload["apex_um"]["run0"]) == len(truth["frame_times_s"]["run0"])
-    assert set(payload["apex_drift_um_per_s"]["run0"]) == {"x"}
+    record = fit_record(result, experiment.path)
+    assert len(record["apex_um"]["run0"]) == len(truth["frame_times_s"]["run0"])
+    assert set(record["apex_drift_um_per_s"]["run0"]) == {"x"}
     lines = [line for line in summary(result).splitlines() if line.startswith("apex[run0]")]
     assert len(lines) == 1 and "21 frames" in lines[0] and "t 0 s" in lines[0]
     assert "t 50 s" in lines[0] and "drift x +0.3" in lines[0] and "um/s" in lines[0]
-    report = write_report(result, payload)
+    report = write_report(result, record)
     assert "Apex of run0 per frame" in report and "| 47.5 | " in report
     write_plots(tmp_path, experiment, result, result.prediction)
     assert (tmp_path / "profiles.png").stat().st_size > 0

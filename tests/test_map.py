@@ -39,10 +39,15 @@ QUICK_CURVES = (0, 4, 8)  # film, inclusion, contact
 FITTED_CURVES = (0, 4, 6, 8)
 
 
+# fit_map's default settings on a 41-node first grid: the numerical check corrects it
+# (and would refine it) as on 81 nodes, for a quarter less of this file's time.
+FITTED = FitSettings(viscosity_bound=False, grid_n=41)
+
+
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory):
     out = tmp_path_factory.mktemp("map") / "fit"
-    return fitting.fit_map(MAP, out, workers=1, width=4, curves=FITTED_CURVES)
+    return fitting.fit_map(MAP, out, FITTED, workers=1, width=4, curves=FITTED_CURVES)
 
 
 @pytest.fixture(scope="module")

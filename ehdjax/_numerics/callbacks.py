@@ -57,18 +57,26 @@ def checks_without_callbacks():
         errors.branched_error_if_impl_jit = old_jit
 
 
-def equinox_reads_nan() -> bool:
-    """Whether equinox's checks trace in their ``nan`` form with no patch: equinox was
-    imported with ``EQX_ON_ERROR=nan``, or is not imported yet and will read it so.
+def equinox_mode() -> str:
+    """The mode equinox's checks take without a patch ("raise", "breakpoint", "nan" or
+    "off"): the one equinox read from ``EQX_ON_ERROR`` at its import, or, before equinox
+    is imported, the one it will read. Imports nothing.
 
     The variable alone does not say it: equinox reads it once, at import, so a process
     that sets it later (a command's set-up run in a process that had imported equinox
-    already, as a test does) still traces callbacks, which no exported program can
-    hold. Imports nothing."""
-    errors = sys.modules.get("equinox._errors")
-    if errors is None:
-        return os.environ.get("EQX_ON_ERROR") == "nan"
-    return getattr(errors, "EQX_ON_ERROR", None) == "nan"
+    already, as a test does) still traces callbacks, which no exported program can hold.
+    Read from equinox's configuration, not from ``equinox._errors``, whose copy
+    ``checks_without_callbacks`` patches while a program is traced."""
+    config = sys.modules.get("equinox._config")
+    if config is None:
+        return os.environ.get("EQX_ON_ERROR", "raise")
+    return getattr(config, "EQX_ON_ERROR", "raise")
+
+
+def equinox_reads_nan() -> bool:
+    """Whether equinox's checks trace in their ``nan`` form with no patch
+    (``equinox_mode``): then a program may be traced on any thread."""
+    return equinox_mode() == "nan"
 
 
 @functools.lru_cache(maxsize=None)

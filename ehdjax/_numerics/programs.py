@@ -79,10 +79,19 @@ def artifact_path(key: Sequence, example_args: Sequence, cache,
                                     tuple(example_args))
     for part in (_FORMAT, source_digest(PACKAGE_DIR, *sources), versions(),
                  jax.default_backend(), repr(tuple(key)), repr(shapes),
-                 os.environ.get("EQX_ON_ERROR", "")):
+                 _traced_checks()):
         h.update(str(part).encode())
         h.update(b"\0")
     return Path(cache) / "programs" / (h.hexdigest()[:32] + ".jaxexport")
+
+
+def _traced_checks() -> str:
+    """The form equinox's checks take in a program traced now, under
+    ``checks_without_callbacks``: "off" where equinox's mode is off (no checks), else
+    "nan" (its own mode, or patched to it)."""
+    from .callbacks import equinox_mode
+
+    return "off" if equinox_mode() == "off" else "nan"
 
 
 @functools.lru_cache(maxsize=None)

@@ -5,7 +5,7 @@ Surface response in Hankel space (order 0, ``p_hat(k) = Int p(r) J0(k r) r dr``)
     w_hat(k) = 2 (1 - nu^2) / (E k) C(k T) p_hat(k),
     C(x) = ((3 - 4nu) sinh 2x - 2x) / ((3 - 4nu) cosh 2x + 2x^2 + 5 - 12nu + 8nu^2).
 
-``C -> 1`` (x -> inf) is the half-space, whose influence matrix M is ``_kernel``'s; here we
+``C -> 1`` (x -> inf) is the half-space, whose influence matrix M is ``kernel``'s; here we
 build the correction ``dM`` so that ``lam (M + dM) p`` is the layer's deflection, with
 ``lam = half_space_factor`` unchanged. In the grid's units (lengths in L = sqrt(2 R h00),
 ``T`` = thickness / L) ``(M p)(r) = (pi/2) Int p_hat(k) J0(k r) dk`` (checked against M in
@@ -43,7 +43,7 @@ incomplete elliptic integral ``(2/(r+xi)) F(phi_c, m)`` (Carlson's R_F, duplicat
 
     dM_ij = Int phi_j(xi) Gamma(r_i, xi) dxi
 
-by Gauss rules per element (graded toward r_i as in ``_kernel``), and the matched far
+by Gauss rules per element (graded toward r_i as in ``kernel``), and the matched far
 field's tail ``p_N (r_max/xi)^4`` (xi > r_max) enters column N-1 the same way.
 
 ``g`` is tabulated once per call on Chebyshev panels from a fixed Gauss-Legendre rule in

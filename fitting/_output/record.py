@@ -32,7 +32,8 @@ _SAME_KEYS = ("E_Pa", "E_Pa_stderr", "eta_s_Pa_s", "eta_s_Pa_s_stderr",
 def json_safe(value):
     """``value`` with every non-finite number replaced by None, walked through dicts,
     lists, tuples and numpy arrays; numpy scalars become Python numbers (integers stay
-    integers), strings and booleans are kept as they are."""
+    integers, numpy booleans become booleans), strings and booleans are kept as they are,
+    dict keys are written as ``str`` gives them (the records' keys are all strings)."""
     if isinstance(value, dict):
         return {str(key): json_safe(item) for key, item in value.items()}
     if isinstance(value, (list, tuple)):
@@ -58,13 +59,13 @@ def residual_unit(result) -> str:
     return "nm"
 
 
-def fit_record(result, experiment) -> dict:
-    """A ``FitResult`` as fit.json writes it (SI units, ``_stderr`` beside each value),
-    ``experiment`` the experiment file's path (None where there is none, as for a map's
-    curve)."""
+def fit_record(result, path) -> dict:
+    """A ``FitResult`` as fit.json writes it: each key names its unit (SI at the film's
+    parameters, nm for gaps, um for apexes), ``_stderr`` beside each value; ``path`` the
+    experiment file's (None where there is none, as for a map's curve)."""
     lr = result.likelihood_ratio
     return json_safe({
-        "experiment": None if experiment is None else str(experiment),
+        "experiment": None if path is None else str(path),
         "valid": result.valid,
         "model": result.model,
         "E_Pa": result.young_modulus_Pa,
@@ -112,8 +113,8 @@ def fit_record(result, experiment) -> dict:
 
 def curve_columns(record: dict) -> dict:
     """The map.csv columns that a curve's fit record gives (``MAP_COLUMNS`` less the
-    curve's place and its validity): the film's parameters, the first run's h00 and
-    baseline terms with their errors, the fit's counts."""
+    curve's place, its validity and the reason): the film's parameters, the first run's
+    h00 and baseline terms with their errors, the fit's counts."""
     out = {key: record[key] for key in _SAME_KEYS}
     run = next(iter(record["h00_nm"]), None)
     out["h00_nm"] = record["h00_nm"].get(run)

@@ -8,10 +8,10 @@ import math
 from .record import residual_unit
 
 
-def write_report(result, payload, plots: bool = True) -> str:
+def write_report(result, record, plots: bool = True) -> str:
     """A short markdown report of the fit: the result, what it is worth, the plots.
-    ``payload``: the fit's record (``fit_record``), as fit.json holds it."""
-    lines = [f"# Fit of `{payload['experiment']}`", ""]
+    ``record``: the fit's record (``record.fit_record``), as fit.json holds it."""
+    lines = [f"# Fit of `{record['experiment']}`", ""]
     if not result.valid:
         lines += ["**This is not a result**: " + summary(result).splitlines()[0]
                   .replace("NOT A RESULT: ", ""), ""]
@@ -46,8 +46,8 @@ def _models(result) -> list[str]:
                       "without the model."]
     lr = result.likelihood_ratio
     if "p_value" in lr:
-        lines += ["", f"Likelihood-ratio test of tau = eta_s/E > 0: statistic {lr['statistic']:.4g}, "
-                      f"p = {lr['p_value']:.3g} against {lr['null_distribution']}; the viscous "
+        lines += ["", "Likelihood-ratio test of tau = eta_s/E > 0: statistic "
+                      f"{lr['statistic']:.4g}, p = {lr['p_value']:.3g} against {lr['null_distribution']}; the viscous "
                       f"term is {'supported' if lr['viscous_supported'] else 'not supported'} "
                       f"at the {lr['level']:g} level."]
     return lines

@@ -188,7 +188,8 @@ def _refined(n: int) -> int:
 def _discretisation_correction(ctx: _Context, layout, fixed, n, raw: Minimum, model: Model):
     """Corrections (nm) of the N-grid residuals at the optimum, their error, and the
     correction of the probe's own force residuals (no baseline projected out, for the
-    baseline's coefficients: ``fitting._statistics.baseline``); (None, None, None) where a grid failed.
+    baseline's coefficients: ``fitting._statistics.baseline``); (None, None, None) where
+    a grid failed.
 
     The residuals are compared without the baseline projected out and the correction
     projected afterwards (the projection is linear, so the fit's correction is the same),

@@ -38,7 +38,8 @@ class _Context:
         if response_runs:
             self.response = (ResponseSpec.of(experiment, response_runs),
                              response_data(response_runs, self.data.response_weight()))
-        # The series the misfit test looks for smooth structure along (``fitting._statistics.lack_of_fit``).
+        # The series the misfit test looks for smooth structure along
+        # (``fitting._statistics.lack_of_fit``).
         self.series = series_of(self.batch, self.response)
         head = self.batch.point_mask if self.batch is not None else np.zeros(0)
         self.point_mask = np.concatenate([head, np.ones(self.n_response)])

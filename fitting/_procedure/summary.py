@@ -1,5 +1,6 @@
-"""What a fit's numbers are worth: noise and misfit, the likelihood-ratio test between the
-models, error bars and bounds, and the summary they make."""
+"""The ``FitResult`` assembled from the fitted models: the covariance and standard errors,
+E and eta_s, identifiability and bounds, h00, distance origins and apexes, every data
+type's noise and misfit, the warnings, and each model's own summary."""
 
 from __future__ import annotations
 
@@ -63,9 +64,9 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
     sigma2 = _sigma2(ctx, m)
     cov, se, corr = _covariance(ctx, mf, sigma2)
     e, e_se, eta, eta_se = _film(layout, mf.fixed, m.theta, cov, len(ctx.runs))
-    warnings_ = list(ctx.warnings)
-    ident, upper_eta = _identifiability(ctx, fits, headline, sigma2, (e, e_se, eta, eta_se),
-                                        warnings_)
+    ident, upper_eta, unpinned = _identifiability(ctx, fits, headline, sigma2,
+                                                  (e, e_se, eta, eta_se))
+    warnings_ = list(ctx.warnings) + unpinned
     h00, h00_se, origin, origin_se = _offsets(ctx, layout, mf.fixed, m.theta, se)
     apex, apex_se, drift = _apexes(ctx, layout, m.theta, se, cov)
     baseline, baseline_warnings = baselines(ctx, mf, cov, sigma2)
@@ -116,10 +117,12 @@ def _summarise(ctx: _Context, fits: dict, headline: str, lr: dict) -> FitResult:
     )
 
 
-def _covariance(ctx: _Context, mf: ModelFit, sigma2: float):
-    """The parameters' covariance at the optimum (theta units; inf where the free
-    parameters' information matrix is singular, 0 for those on a bound), their standard
-    errors and their correlation matrix (NaN where an error is 0)."""
+def _covariance(ctx: _Context, mf: ModelFit, sigma2: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The parameters' covariance at the optimum (n_theta, n_theta), theta units (inf
+    where the free parameters' information matrix is singular, 0 for those on a bound),
+    their standard errors (n_theta,) and their correlation matrix (n_theta, n_theta; NaN
+    where an error is 0)."""
     m = mf.minimum
     j = m.jacobian[ctx.point_mask > 0]
     _, free = gauss_newton_step(m.jacobian, m.residuals, mf.lower, mf.upper, m.theta)
@@ -151,11 +154,14 @@ def _film(layout, fixed, theta, cov, n_runs: int) -> tuple[float, float, float, 
     return e, e_se, eta, eta_se
 
 
-def _identifiability(ctx: _Context, fits: dict, headline: str, sigma2: float, film,
-                     warnings_: list) -> tuple[dict, float | None]:
+def _identifiability(ctx: _Context, fits: dict, headline: str, sigma2: float, film
+                     ) -> tuple[dict, float | None, list]:
     """Whether the data pin E and eta_s (``identifiability``), with E's 95 % lower bound
-    where they do not, and eta_s's 95 % upper bound (Pa s, or None) where no viscous term
-    is supported; a warning appended for an unpinned E."""
+    (Pa) where they do not; eta_s's 95 % upper bound (Pa s) where no viscous term is
+    supported and ``settings.viscosity_bound`` asks for it, else None; and the warning
+    for an unpinned E (a list, empty or of one). ``film``: (E, its standard error,
+    eta_s, its standard error), Pa and Pa s."""
+    warnings_ = []
     mf = fits[headline]
     m, layout = mf.minimum, mf.layout
     e, e_se, eta, eta_se = film
@@ -180,7 +186,7 @@ def _identifiability(ctx: _Context, fits: dict, headline: str, sigma2: float, fi
                                   "bound"}
     elif it is not None:
         ident["eta_s"] = {"identifiable": bool(eta_se < _IDENTIFIABLE_REL_ERR * max(eta, 1e-300))}
-    return ident, upper_eta
+    return ident, upper_eta, warnings_
 
 
 def _offsets(ctx: _Context, layout, fixed, theta, se) -> tuple[dict, dict, dict, dict]:

@@ -118,7 +118,7 @@ class Batch(NamedTuple):
         return self._replace(baseline=np.zeros_like(np.asarray(self.baseline)))
 
 
-# Where each point's apex slot lies in a run's fields (``_per_run``).
+# Where each point's apex slot lies in a run's fields (``model._per_run``).
 _FRAME = Batch._fields.index("frame")
 
 
@@ -128,9 +128,9 @@ def make_batch(runs, weights=(1e9, 1e12), shapes=(0, 0, 0, 0)) -> Batch:
     ``shapes``: the least lengths (save times T, profile points P, force points Q,
     segments S), so that the curves of a map share their programs (``fitting._maps.lanes``).
 
-    Save times are padded as the commands pad theirs (``ehdjax.internal.simulate_runs``: bucketed to a
-    power of two, extra times inside the run's span), so that shapes, and with them the
-    compiled programs, repeat across data sets.
+    Save times are padded as the commands pad theirs (``ehdjax.internal.simulate_runs``:
+    bucketed to a power of two, extra times inside the run's span), so that shapes, and
+    with them the compiled programs, repeat across data sets.
     """
     from ehdjax.internal import (baseline_basis, bucket_length, pad_segments, pad_times,
                                  segment_length)

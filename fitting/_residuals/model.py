@@ -322,8 +322,9 @@ class Model:
     """The residual model of one experiment's runs on one grid and tolerance.
 
     ``fixed`` holds the values of parameters that are not free (log E, tau or eta_s: see
-    ``Layout.unpack``); ``cache`` a folder for the compiled programs (``_exported``), or
-    None. Calls run outside any trace and return numpy values.
+    ``Layout.unpack``); ``cache`` a folder for the compiled programs
+    (``ehdjax.internal.program``), or None. Calls run outside any trace and return numpy
+    values.
     """
 
     def __init__(self, experiment, layout: Layout, batch: Batch | None, fixed, grid, options,

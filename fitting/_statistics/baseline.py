@@ -1,7 +1,8 @@
 """The AFM baseline a fit eliminated: its coefficients, their errors, and what it missed.
 
-The force residuals are fitted with each run's baseline projected out (``fitting._residuals.model``: variable
-projection, exact because the baseline's columns do not depend on the parameters). At the
+The force residuals are fitted with each run's baseline projected out
+(``fitting._residuals.model``: variable projection, exact because the baseline's columns
+do not depend on the parameters). At the
 optimum theta the coefficients are the least-squares baseline of what the probe's model
 leaves, ``beta = A^+ (F_measured - F_model(theta))``, and the joint covariance of
 (theta, beta) gives
