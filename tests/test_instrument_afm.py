@@ -232,8 +232,13 @@ def test_fixed_and_simpler_baselines(tmp_path):
 def test_drag_that_changes_with_distance_is_said(tmp_path_factory):
     # The cantilever body's drag grows as it comes down (6.0e-5 to 5.0e-5 N s/m over the
     # curve, ``afm_distance_drag``): a constant drag cannot describe it, and the fit says
-    # so (the residuals against a drag proportional to travel: delta chi^2 > 28).
-    _, result, truth = _fit(tmp_path_factory, "afm_distance_drag")
+    # so (the residuals against a drag proportional to travel: delta chi^2 > 28). The
+    # film is elastic and the test is of the baseline at the optimum: the elastic fit on
+    # 81 nodes without the numerical check, whose grid error moves the statistic by 4 %
+    # (measured: 993 unchecked, 1037 checked on 161 nodes, where the check sends it; the
+    # model choice and the check are the other curves' to test).
+    _, result, truth = _fit(tmp_path_factory, "afm_distance_drag", settings=fitting.FitSettings(
+        model="elastic", numerical_check=False))
     trend = result.baseline["curve"]["distance_trend_chi2"]
     assert trend > 28, trend
     assert any("follow the travel" in w for w in result.warnings), result.warnings
