@@ -74,9 +74,7 @@ def line_fit(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def image_fit(tmp_path_factory):
-    # 241 nodes from the start: from 61 the numerical check goes on through 121 to 241
-    # (measured: the same E to 0.01 standard errors, a fifth less time).
-    return _fit("image", tmp_path_factory.mktemp("image"), model="elastic", grid_n=241)
+    return _fit("image", tmp_path_factory.mktemp("image"), model="elastic")
 
 
 @pytest.fixture(scope="module")

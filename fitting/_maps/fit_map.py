@@ -32,6 +32,7 @@ from .._procedure.settings import FitSettings
 # A lane call fits this many curves at once (each chunk a call's worth).
 DEFAULT_WIDTH = 8
 
+
 class MapError(ValueError):
     """A map fit that cannot start as asked (the message names the folder or file)."""
 
